@@ -1,0 +1,1 @@
+"""fj_control: robust input modification for flexible-joint robots."""

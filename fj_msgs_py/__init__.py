@@ -1,0 +1,1 @@
+"""The message contract: topic names, QoS, conversions and validation."""

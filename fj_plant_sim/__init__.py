@@ -1,0 +1,1 @@
+"""The simulated robot: elastic joints stepped exactly inside each control period."""
