@@ -107,7 +107,7 @@ class ControllerParams:
     # State feedback (Eq. 4 + position loop, Fig. 3): closed-loop poles as
     # (frequency / w_a, damping ratio) pairs; a real pole has damping 1 and
     # appears once. Five poles for the five states [int e, th_m, w_m, th_s, w_L].
-    feedback_poles: tuple[tuple[float, float], ...] = ((0.6, 1.0), (0.75, 0.8), (1.4, 0.7))
+    feedback_poles: tuple[tuple[float, float], ...] = ((0.8, 1.0), (0.5, 0.7), (1.4, 0.8))
     # Observer poles (4 states [th_m, w_m, th_s, w_L]) as multiples of the resonance.
     observer_poles: tuple[tuple[float, float], ...] = ((2.5, 0.8), (3.0, 0.8))
     slope: float = 20.0                  # lambda of s = de + lambda e [1/s]

@@ -1,0 +1,99 @@
+"""N decoupled elastic joints, richer than the design model, stepped exactly at a fine step.
+
+Each joint is Eq. (1) with motor damping, spring damping and link damping (state
+``[th_m, w_m, th_L, w_L]``), plus what the controller's model leaves out:
+
+- torque saturation at the drive (``|tau| <= torque_limit``);
+- Coulomb friction on the motor, ``-F_c sign(w_m)``, smoothed over ``|w_m| < w_eps``
+  so the fine step stays well posed; it is held constant over each fine step;
+- 20-bit motor encoder quantisation of the measured angle (floor to the count).
+
+Within one control period the torque is held (ZOH); the linear part is advanced by the
+exact transition of the fine step ``h = T / substeps`` (``Phi_h = e^{A h}``), so the only
+approximation is friction held over ``h``.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from fj_control.core.model import plant_matrices, zoh
+from fj_control.core.params import JointParams
+
+FRICTION_SMOOTHING = 1e-3   # [rad/s] motor speed over which Coulomb friction ramps in
+
+
+class JointPlant:
+    """Simulated joints; ``step(torque)`` advances one control period for all of them."""
+
+    def __init__(self, joints: Sequence[JointParams], period: float = 1e-3, substeps: int = 4,
+                 quantise: bool = True):
+        self.joints = tuple(joints)
+        self.n = len(self.joints)
+        self.period = period
+        self.substeps = int(substeps)
+        self.quantise = quantise
+        self.limit = np.array([j.torque_limit for j in self.joints])
+        self.friction = np.array([j.coulomb_friction for j in self.joints])
+        self.r = np.array([j.gear_ratio for j in self.joints])
+        self.step_size = np.array([j.encoder_step for j in self.joints])
+        self._discretise()
+        self.reset()
+
+    def _discretise(self) -> None:
+        h = self.period / self.substeps
+        mats = [zoh(*plant_matrices(j), h) for j in self.joints]
+        self.phi = np.stack([m[0] for m in mats])          # (N, 4, 4)
+        self.gam = np.stack([m[1][:, 0] for m in mats])    # (N, 4)
+
+    def set_joints(self, joints: Sequence[JointParams]) -> None:
+        """Change the true parameters (e.g. the load inertia of a new pose), keeping the state."""
+        if len(joints) != self.n:
+            raise ValueError(f'expected {self.n} joints, got {len(joints)}')
+        self.joints = tuple(joints)
+        self._discretise()
+
+    def reset(self, link_angle: np.ndarray | None = None) -> None:
+        """At rest with the spring unloaded at ``link_angle`` (default 0)."""
+        q = np.zeros(self.n) if link_angle is None else np.asarray(link_angle, dtype=float)
+        self.x = np.zeros((self.n, 4))
+        self.x[:, 0] = self.r * q
+        self.x[:, 2] = q
+        self.applied_torque = np.zeros(self.n)
+        self.time = 0.0
+
+    def step(self, torque: np.ndarray) -> None:
+        """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period."""
+        tau = np.clip(np.nan_to_num(np.asarray(torque, dtype=float)), -self.limit, self.limit)
+        self.applied_torque = tau
+        x = self.x
+        for _ in range(self.substeps):
+            friction = self.friction * np.clip(x[:, 1] / FRICTION_SMOOTHING, -1.0, 1.0)
+            u = tau - friction
+            x = np.einsum('nij,nj->ni', self.phi, x) + self.gam * u[:, None]
+        self.x = x
+        self.time += self.period
+
+    @property
+    def motor_angle(self) -> np.ndarray:
+        return self.x[:, 0]
+
+    @property
+    def measured_motor_angle(self) -> np.ndarray:
+        """Encoder reading: the motor angle floored to the encoder count."""
+        if not self.quantise:
+            return self.x[:, 0].copy()
+        return np.floor(self.x[:, 0] / self.step_size) * self.step_size
+
+    @property
+    def motor_velocity(self) -> np.ndarray:
+        return self.x[:, 1]
+
+    @property
+    def link_angle(self) -> np.ndarray:
+        return self.x[:, 2]
+
+    @property
+    def link_velocity(self) -> np.ndarray:
+        return self.x[:, 3]
