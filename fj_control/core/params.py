@@ -110,9 +110,11 @@ class ControllerParams:
     feedback_poles: tuple[tuple[float, float], ...] = ((0.8, 1.0), (0.5, 0.7), (1.4, 0.8))
     # Observer poles (4 states [th_m, w_m, th_s, w_L]) as multiples of the resonance.
     observer_poles: tuple[tuple[float, float], ...] = ((2.5, 0.8), (3.0, 0.8))
-    slope: float = 20.0                  # lambda of s = de + lambda e [1/s]
+    slope: float = 40.0                  # lambda of s = de + lambda e [1/s] (paper's method)
     robust_weight_h: float = 1.0         # H: weight on s in z
-    robust_weight_d: float = 1e-3        # D: weight on theta_fr in z
+    robust_weight_d: float = 40.0        # D: weight on theta_fr in z (k ~ 2 H/D, polytopic, 1.5 gamma_min)
+    ff_slope: float = 20.0               # lambda for robust_ff
+    ff_weight_d: float = 400.0           # D for robust_ff (slower s-loop: the motor now follows)
     gamma: float = 0.0                   # L2 gain bound; 0 = 1.5 x the minimum feasible
     uncertainty: float = 0.2             # +- relative uncertainty of J_L and K in the LMI
     schedule_points: int = 7             # LMI grid points over the inertia range
@@ -127,7 +129,7 @@ def validate_controller(c: ControllerParams) -> str:
     """Return why ``c`` is not a usable controller design, or '' when it is."""
     if not (math.isfinite(c.period) and 1e-5 <= c.period <= 0.1):
         return f'period must be in [1e-5, 0.1] s, got {c.period!r}'
-    for label in ('slope', 'robust_weight_h', 'robust_weight_d'):
+    for label in ('slope', 'robust_weight_h', 'robust_weight_d', 'ff_slope', 'ff_weight_d'):
         value = getattr(c, label)
         if not (math.isfinite(value) and value > 0):
             return f'{label} must be positive, got {value!r}'

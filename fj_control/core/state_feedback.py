@@ -15,10 +15,13 @@ placement on the ZOH plant augmented with ``iota[k+1] = iota[k] + T (th_mr - th_
 and implemented with the measured motor angle, so the integral needs no velocity.
 
 Pole choice: the poles are specified relative to the joint's anti-resonance
-``w_a = sqrt(K/J_L)`` at the assumed load inertia. The link can only be moved as fast as
-the spring lets it, so a well-damped loop keeps its slowest poles below ``w_a`` (default
-0.6 and 0.75 w_a, damping 1 and 0.8) and puts the pair that rides on the resonance
-higher (1.4 w_a, damping 0.7), which damps the two-mass mode actively.
+``w_a = sqrt(K/J_L)`` at the assumed load inertia, so one set fits every pose and axis.
+The link can only be moved as fast as the spring lets it, so the slow poles stay below
+``w_a`` (a pair at 0.5 w_a with damping 0.7, a real pole at 0.8 w_a) and the pair that
+rides on the two-mass mode sits above it (1.4 w_a, damping 0.8) to damp it actively.
+This set was chosen by a search over pole sets for the largest worst-case damping of
+the loop with the plant's inertia and stiffness at +-20 % (0.42, against 0.25 for a
+faster set with 9 % less lag); see docs/method.md.
 """
 from __future__ import annotations
 
