@@ -111,10 +111,11 @@ def build_controller(cases, joint, controller, gains: GainBook) -> JointControll
     for case in cases:
         setup = SETUPS[case.method]
         slope = getattr(controller, setup.slope_field)
-        key = (case.inertia_ratio, slope)
+        key = (case.inertia_ratio, slope, setup.feedforward)
         if key not in cache:
             cache[key] = design_joint(joint.at_inertia(case.inertia_ratio),
-                                      dataclasses.replace(controller, slope=slope))
+                                      dataclasses.replace(controller, slope=slope),
+                                      disturbance=bool(setup.feedforward))
         designs.append(cache[key])
         mods.append(setup.modification)
         ffs.append(setup.feedforward)

@@ -46,21 +46,30 @@ class JointDesign:
     """All numbers one joint's controller needs, designed for an assumed load inertia."""
 
     joint: JointParams          # the assumed (nominal) joint at this pose
-    phi: np.ndarray             # (4, 4) observer-model ZOH transition
-    gamma: np.ndarray           # (4,) torque input column
-    observer_gain: np.ndarray   # (4,)
+    phi: np.ndarray             # (5, 5) observer-model ZOH transition (5th state: disturbance)
+    gamma: np.ndarray           # (5,) torque input column
+    observer_gain: np.ndarray   # (5,); last entry 0 when the disturbance is not estimated
     feedback: np.ndarray        # (5,) k = [k_iota, k_th, k_wm, k_ths, k_wL]
     period: float
     slope: float
 
 
-def design_joint(joint: JointParams, controller: ControllerParams) -> JointDesign:
-    """Observer and feedback design for ``joint`` (whose ``link_inertia`` is the assumed one)."""
-    a, b, c = observer_matrices(joint)
+def design_joint(joint: JointParams, controller: ControllerParams,
+                 disturbance: bool = False) -> JointDesign:
+    """Observer and feedback design for ``joint`` (whose ``link_inertia`` is the assumed one).
+
+    The observer always carries five states; without ``disturbance`` the fifth (a motor
+    torque disturbance) is neither corrected nor fed back, so it stays zero and the
+    observer is exactly the four-state one of Eq. (3).
+    """
+    a, b, c = observer_matrices(joint, disturbance=True)
     phi, gamma = zoh(a, b, controller.period)
-    poles = discrete_poles(poles_from_spec(controller.observer_poles, joint.resonance),
-                           controller.period)
-    gain = observer_gain(phi, c, poles)
+    spec = controller.observer_poles + (((controller.disturbance_pole, 1.0),) if disturbance else ())
+    poles = discrete_poles(poles_from_spec(spec, joint.resonance), controller.period)
+    if disturbance:
+        gain = observer_gain(phi, c, poles)
+    else:
+        gain = np.append(observer_gain(phi[:4, :4], c[:, :4], poles), 0.0)
     fb = feedback_design(joint, controller)
     return JointDesign(joint=joint, phi=phi, gamma=gamma[:, 0], observer_gain=gain,
                        feedback=fb.k, period=controller.period, slope=controller.slope)
@@ -91,6 +100,7 @@ class JointController:
         self.motor_damping = np.array([d.joint.motor_damping for d in designs])
         self.spring_damping = np.array([d.joint.spring_damping for d in designs])
         self.feedforward = np.broadcast_to(np.asarray(feedforward, dtype=float), (self.n,)).copy()
+        self.disturbance = np.array([float(d.observer_gain[4] != 0.0) for d in designs])
         self.slope = np.array([d.slope for d in designs])
         self.modification = np.asarray(modification, dtype=float)
         self.robust_gain = np.asarray(robust_gain, dtype=float)
@@ -107,7 +117,7 @@ class JointController:
     def reset(self, motor_angle: np.ndarray) -> None:
         """Start at rest at ``motor_angle``: estimate at rest, integrator empty."""
         motor_angle = np.asarray(motor_angle, dtype=float)
-        self.x_hat = np.zeros((self.n, 4))
+        self.x_hat = np.zeros((self.n, 5))
         self.x_hat[:, 0] = motor_angle
         self.iota = np.zeros(self.n)
         self.theta_m0 = motor_angle.copy()
@@ -116,15 +126,15 @@ class JointController:
         self.s = np.zeros(self.n)
 
     def get_state(self) -> np.ndarray:
-        """Dynamic state per joint as rows ``[x_hat (4), torque, iota]`` (N, 6)."""
+        """Dynamic state per joint as rows ``[x_hat (5), torque, iota]`` (N, 7)."""
         return np.column_stack([self.x_hat, self.torque, self.iota])
 
     def set_state(self, state: np.ndarray) -> None:
         """Inverse of :meth:`get_state`."""
         state = np.asarray(state, dtype=float)
-        self.x_hat = state[:, :4].copy()
-        self.torque = state[:, 4].copy()
-        self.iota = state[:, 5].copy()
+        self.x_hat = state[:, :5].copy()
+        self.torque = state[:, 5].copy()
+        self.iota = state[:, 6].copy()
 
     @property
     def link_angle(self) -> np.ndarray:
@@ -165,6 +175,7 @@ class JointController:
         tau_ff = (self.motor_inertia * self.r * ref_acceleration + self.motor_damping * wm_ref
                   + (self.stiffness * ths_ref + self.spring_damping * ws_ref) / self.r)
         position_ref = self.theta_m0 + ff * (theta_mr - self.theta_m0)
+        tau_ff = tau_ff - self.disturbance * pred[:, 4]   # cancel the estimated disturbance
         tau = ff * tau_ff - (k[:, 0] * self.iota + k[:, 1] * (motor_angle - position_ref)
                              + k[:, 2] * (pred[:, 1] - ff * wm_ref)
                              + k[:, 3] * (pred[:, 2] - ff * ths_ref)

@@ -34,8 +34,14 @@ def plant_matrices(joint: JointParams) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def observer_matrices(joint: JointParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Continuous ``(A, B, C)`` of the observer form, state ``[th_m, w_m, th_s, w_L]``, y = th_m."""
+def observer_matrices(joint: JointParams, disturbance: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous ``(A, B, C)`` of the observer form, state ``[th_m, w_m, th_s, w_L]``, y = th_m.
+
+    With ``disturbance`` a fifth state ``d`` (a constant torque on the motor, ``d' = 0``,
+    entering as ``w_m' += d / J_m``) is appended: it absorbs friction and load torques the
+    model lacks, so the torsion estimate stays unbiased at rest.
+    """
     r, jm, bm = joint.gear_ratio, joint.motor_inertia, joint.motor_damping
     k, ds, bl, jl = joint.stiffness, joint.spring_damping, joint.link_damping, joint.link_inertia
     a = np.array([
@@ -46,6 +52,11 @@ def observer_matrices(joint: JointParams) -> tuple[np.ndarray, np.ndarray, np.nd
     ])
     b = np.array([[0.0], [1.0 / jm], [0.0], [0.0]])
     c = np.array([[1.0, 0.0, 0.0, 0.0]])
+    if disturbance:
+        a = np.pad(a, ((0, 1), (0, 1)))
+        a[1, 4] = 1.0 / jm
+        b = np.pad(b, ((0, 1), (0, 0)))
+        c = np.pad(c, ((0, 0), (0, 1)))
     return a, b, c
 
 

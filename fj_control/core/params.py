@@ -110,6 +110,7 @@ class ControllerParams:
     feedback_poles: tuple[tuple[float, float], ...] = ((0.8, 1.0), (0.5, 0.7), (1.4, 0.8))
     # Observer poles (4 states [th_m, w_m, th_s, w_L]) as multiples of the resonance.
     observer_poles: tuple[tuple[float, float], ...] = ((2.5, 0.8), (3.0, 0.8))
+    disturbance_pole: float = 0.5        # robust_ff's torque-disturbance estimate, x resonance
     slope: float = 40.0                  # lambda of s = de + lambda e [1/s] (paper's method)
     robust_weight_h: float = 1.0         # H: weight on s in z
     robust_weight_d: float = 40.0        # D: weight on theta_fr in z (k ~ 2 H/D, polytopic, 1.5 gamma_min)
@@ -129,7 +130,8 @@ def validate_controller(c: ControllerParams) -> str:
     """Return why ``c`` is not a usable controller design, or '' when it is."""
     if not (math.isfinite(c.period) and 1e-5 <= c.period <= 0.1):
         return f'period must be in [1e-5, 0.1] s, got {c.period!r}'
-    for label in ('slope', 'robust_weight_h', 'robust_weight_d', 'ff_slope', 'ff_weight_d'):
+    for label in ('slope', 'robust_weight_h', 'robust_weight_d', 'ff_slope', 'ff_weight_d',
+                  'disturbance_pole'):
         value = getattr(c, label)
         if not (math.isfinite(value) and value > 0):
             return f'{label} must be positive, got {value!r}'
