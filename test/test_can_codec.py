@@ -66,7 +66,7 @@ def test_emcy_heartbeat_error_node_2():
     assert codec.cob_id(codec.EMCY_BASE, 2) == 0x082
     data = bytes([
         0x30, 0x81,                     # error code 0x8130 (LE): life guard / heartbeat error
-        0x11,                           # error register 0x11: generic (bit 0) + communication (bit 4)
+        0x11,                           # error register 0x11: generic (bit 0), communication (4)
         0x00, 0x00, 0x00, 0x00, 0x00,   # manufacturer-specific field, unused
     ])
     assert codec.pack_emcy(0x8130, 0x11) == data

@@ -183,7 +183,7 @@ class DriveStatus:
 
     name: str
     node_id: int
-    level: Level              # OK, WARN (stopped by another's fault, stale feedback), ERROR (own fault), STALE (not up)
+    level: Level              # ERROR own fault; WARN stopped or stale feedback; STALE not up
     state: State | None       # from the last statusword; None before the first TPDO1
     statusword: int | None
     nmt_state: NmtState | None
@@ -444,8 +444,13 @@ class BridgeCore:
             self._exchange(now, controlwords, np.zeros_like(self._commanded))
             self._watch_drives(now)
 
+        def hint() -> str:
+            faulted = any(d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE)
+                          for d in self._drives)
+            return ' (reset() clears faults)' if faulted and not clear_faults else ''
+
         self._wait(what, start, deadline, step,
-                   lambda now, d: self._blocker(d, now, clear_faults))
+                   lambda now, d: self._blocker(d, now), hint)
         now = self._clock()
         self._enabled = True
         self._command_time = now
@@ -453,9 +458,10 @@ class BridgeCore:
                      f'OPERATION_ENABLED (CST) after {now - start:.3g} s', now)
 
     def _wait(self, what: str, start: float, deadline: float, step: Callable[[float], None],
-              blocker: Callable[[float, _Drive], str | None]) -> None:
+              blocker: Callable[[float, _Drive], str | None],
+              hint: Callable[[], str] = str) -> None:
         """Run ``step(now)`` every period until no drive has a blocker; raise on a trip or
-        at the deadline, naming each blocked drive."""
+        at the deadline, naming each blocked drive (then ``hint()``)."""
         while True:
             now = self._clock()
             step(now)
@@ -466,7 +472,7 @@ class BridgeCore:
                 return
             if now >= deadline:
                 raise self._fail('; '.join(f'{d.cfg.label} {b} after {now - start:.3g} s'
-                                           for d, b in blocked), now)
+                                           for d, b in blocked) + hint(), now)
             self._sleep(self._period)
 
     def _fail(self, message: str, now: float) -> BringUpError:
@@ -508,12 +514,13 @@ class BridgeCore:
                              self._clock())
         return reply
 
-    def _nmt_blocker(self, d: _Drive) -> str:
-        if d.last_heartbeat is None:
+    @staticmethod
+    def _nmt_blocker(d: _Drive) -> str:
+        if d.nmt is None:     # nothing since the NMT start (or ever)
             return 'sent no heartbeat'
-        return f'stuck in NMT {d.nmt.name if d.nmt is not None else "UNKNOWN"}'
+        return f'stuck in NMT {d.nmt.name}'
 
-    def _blocker(self, d: _Drive, now: float, clear_faults: bool) -> str | None:
+    def _blocker(self, d: _Drive, now: float) -> str | None:
         """Why ``d`` is not ready for torque, or None."""
         if d.last_heartbeat is None:
             return 'sent no heartbeat'
@@ -525,9 +532,7 @@ class BridgeCore:
         if d.state is None:
             return 'stuck in UNKNOWN (no TPDO1)'
         if d.state is not State.OPERATION_ENABLED:
-            hint = (' (reset() clears faults)' if not clear_faults and
-                    d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) else '')
-            return f'stuck in {d.state.name}{hint}'
+            return f'stuck in {d.state.name}'
         return None
 
     @staticmethod
