@@ -56,17 +56,21 @@ class MethodSetup:
     """How a method maps onto the batched controller's per-joint numbers."""
 
     modification: float
-    feedforward: float
-    slope_field: str          # which ControllerParams field is lambda
+    feedforward: float        # 1: robust_ff's tracking form and design (ControllerParams.tracking)
     gain: str                 # 'none', 'exact', 'scheduled', 'scheduled_ff'
+
+    @property
+    def slope_field(self) -> str:
+        """The ControllerParams field holding this method's lambda."""
+        return 'ff_slope' if self.feedforward else 'slope'
 
 
 SETUPS = {
-    'conventional': MethodSetup(0.0, 0.0, 'slope', 'none'),
-    'modified': MethodSetup(1.0, 0.0, 'slope', 'none'),
-    'robust': MethodSetup(1.0, 0.0, 'slope', 'exact'),
-    'robust_scheduled': MethodSetup(1.0, 0.0, 'slope', 'scheduled'),
-    'robust_ff': MethodSetup(1.0, 1.0, 'ff_slope', 'scheduled_ff'),
+    'conventional': MethodSetup(0.0, 0.0, 'none'),
+    'modified': MethodSetup(1.0, 0.0, 'none'),
+    'robust': MethodSetup(1.0, 0.0, 'exact'),
+    'robust_scheduled': MethodSetup(1.0, 0.0, 'scheduled'),
+    'robust_ff': MethodSetup(1.0, 1.0, 'scheduled_ff'),
 }
 
 
@@ -75,7 +79,7 @@ class GainBook:
 
     def __init__(self, joint: JointParams, controller: ControllerParams):
         self.joint, self.controller = joint, controller
-        self.ff_controller = dataclasses.replace(controller, robust_weight_d=controller.ff_weight_d)
+        self.ff_controller = controller.tracking()
         self.schedule = GainSchedule.build(joint, controller)
         self.ff_schedule = GainSchedule.build(joint, self.ff_controller)
         self._exact: dict[float, float] = {}
@@ -110,11 +114,10 @@ def build_controller(cases, joint, controller, gains: GainBook) -> JointControll
     designs, mods, ks, ffs, cache = [], [], [], [], {}
     for case in cases:
         setup = SETUPS[case.method]
-        slope = getattr(controller, setup.slope_field)
-        key = (case.inertia_ratio, slope, setup.feedforward)
+        key = (case.inertia_ratio, setup.feedforward)
         if key not in cache:
-            cache[key] = design_joint(joint.at_inertia(case.inertia_ratio),
-                                      dataclasses.replace(controller, slope=slope),
+            design = controller.tracking() if setup.feedforward else controller
+            cache[key] = design_joint(joint.at_inertia(case.inertia_ratio), design,
                                       disturbance=bool(setup.feedforward))
         designs.append(cache[key])
         mods.append(setup.modification)

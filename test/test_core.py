@@ -84,7 +84,7 @@ def test_observer_places_poles_and_error_decays(disturbance):
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(err)), np.sort_complex(wanted),
                                atol=1e-9)
     e = np.ones(n)
-    for _ in range(1000):     # 1 s: the slowest observer pole (disturbance, ~50 rad/s) is gone
+    for _ in range(2000):     # 2 s: even the slow disturbance pole (0.3 x resonance) is gone
         e = err @ e
     assert np.abs(e).max() < 1e-12
 

@@ -110,12 +110,15 @@ class ControllerParams:
     feedback_poles: tuple[tuple[float, float], ...] = ((0.8, 1.0), (0.5, 0.7), (1.4, 0.8))
     # Observer poles (4 states [th_m, w_m, th_s, w_L]) as multiples of the resonance.
     observer_poles: tuple[tuple[float, float], ...] = ((2.5, 0.8), (3.0, 0.8))
-    disturbance_pole: float = 0.5        # robust_ff's torque-disturbance estimate, x resonance
+    disturbance_pole: float = 0.3        # robust_ff's torque-disturbance estimate, x resonance
     slope: float = 40.0                  # lambda of s = de + lambda e [1/s] (paper's method)
     robust_weight_h: float = 1.0         # H: weight on s in z
     robust_weight_d: float = 40.0        # D: weight on theta_fr in z (k ~ 2 H/D, polytopic, 1.5 gamma_min)
     ff_slope: float = 20.0               # lambda for robust_ff
     ff_weight_d: float = 400.0           # D for robust_ff (slower s-loop: the motor now follows)
+    # robust_ff's own poles (tracking form): chosen for worst-case damping at +-20 %
+    ff_feedback_poles: tuple[tuple[float, float], ...] = ((0.4, 1.0), (0.5, 0.9), (1.0, 0.8))
+    ff_observer_poles: tuple[tuple[float, float], ...] = ((4.0, 0.8), (5.0, 0.8))
     gamma: float = 0.0                   # L2 gain bound; 0 = 1.5 x the minimum feasible
     uncertainty: float = 0.2             # +- relative uncertainty of J_L and K in the LMI
     schedule_points: int = 7             # LMI grid points over the inertia range
@@ -124,6 +127,12 @@ class ControllerParams:
         error = validate_controller(self)
         if error:
             raise ParameterError(f'controller: {error}')
+
+    def tracking(self) -> 'ControllerParams':
+        """The design ``robust_ff`` uses: its own lambda, D and poles in the generic fields."""
+        return dataclasses.replace(self, slope=self.ff_slope, robust_weight_d=self.ff_weight_d,
+                                   feedback_poles=self.ff_feedback_poles,
+                                   observer_poles=self.ff_observer_poles)
 
 
 def validate_controller(c: ControllerParams) -> str:
@@ -142,7 +151,9 @@ def validate_controller(c: ControllerParams) -> str:
     if c.schedule_points < 2:
         return f'schedule_points must be >= 2, got {c.schedule_points!r}'
     for label, poles, order in (('feedback_poles', c.feedback_poles, 5),
-                                ('observer_poles', c.observer_poles, 4)):
+                                ('observer_poles', c.observer_poles, 4),
+                                ('ff_feedback_poles', c.ff_feedback_poles, 5),
+                                ('ff_observer_poles', c.ff_observer_poles, 4)):
         count = sum(1 if zeta >= 1.0 else 2 for _, zeta in poles)
         if count != order:
             return f'{label} must give {order} poles (damping >= 1 counts one), got {count}'
@@ -197,7 +208,7 @@ def controller_from_mapping(values: Mapping[str, Any]) -> ControllerParams:
     if unknown:
         raise ParameterError(f'controller: unknown parameters {sorted(unknown)}')
     kwargs = dict(values)
-    for key in ('feedback_poles', 'observer_poles'):
+    for key in ('feedback_poles', 'observer_poles', 'ff_feedback_poles', 'ff_observer_poles'):
         if key in kwargs:
             kwargs[key] = _tuple_pairs(kwargs[key])
     if 'schedule_points' in kwargs:
