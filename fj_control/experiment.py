@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .core import peers
 from .core.closed_loop import closed_loop_matrix, damping_ratios
 from .core.joint_controller import JointController, design_joint
 from .core.metrics import step_metrics
@@ -32,7 +33,7 @@ from fj_plant_sim.joint_plant import JointPlant
 RATIOS = (0.2, 0.5, 1.0, 1.5, 2.0)
 ERRORS = (-0.2, 0.0, 0.2)
 PAPER_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled')
-METHODS = PAPER_METHODS + ('robust_ff',)
+METHODS = PAPER_METHODS + ('robust_ff',) + peers.PEER_METHODS
 MOVE_DEG = -10.0
 DEFAULT_JERK = 200.0   # rad/s^3: reaches 5 rad/s^2 in 25 ms; the move lasts 0.40 s (0.37 s bang-bang)
 HOLD = 1.6             # s recorded after the move (settling + 1 s residual window)
@@ -71,6 +72,9 @@ SETUPS = {
     'robust': MethodSetup(1.0, 0.0, 'exact'),
     'robust_scheduled': MethodSetup(1.0, 0.0, 'scheduled'),
     'robust_ff': MethodSetup(1.0, 1.0, 'scheduled_ff'),
+    # peers in front of / instead of the conventional loop (fj_control/core/peers.py)
+    'shaper_zv': MethodSetup(0.0, 0.0, 'none'),
+    'shaper_zvd': MethodSetup(0.0, 0.0, 'none'),
 }
 
 
@@ -132,26 +136,43 @@ def true_joint(joint: JointParams, case: Case) -> JointParams:
                                                        1.0 + case.stiffness_error)
 
 
+def make_controller(cases, joint, controller, gains):
+    """The batched controller of ``cases``: the P-PI cascade for ``ppi_ff``, else JointController."""
+    if all(c.method == 'ppi_ff' for c in cases):
+        return peers.build_ppi(cases, joint, controller)
+    return build_controller(cases, joint, controller, gains)
+
+
 def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
-    """Run all cases on one batched plant; returns link angle and torque, shape (steps, cases)."""
-    ctrl = build_controller(cases, joint, controller, gains)
-    plant = JointPlant([true_joint(joint, c) for c in cases], controller.period)
+    """Run all cases on batched plants; returns link angle and torque, shape (steps, cases).
+
+    Two batches: the P-PI cascade cases, and all others (one JointController). Shaper cases
+    get their shaped reference per case; metrics are taken against the original command.
+    """
     n_steps, n = len(ref.t), len(cases)
     link = np.empty((n_steps, n))
     torque = np.empty((n_steps, n))
-    ones = np.ones(n)
-    for i in range(n_steps):
-        tau = ctrl.step(plant.measured_motor_angle, ref.position[i] * ones, ref.velocity[i] * ones,
-                        ref.acceleration[i] * ones, ref.jerk[i] * ones)
-        plant.step(tau)
-        link[i] = plant.link_angle
-        torque[i] = plant.applied_torque
+    ppi = [i for i, c in enumerate(cases) if c.method == 'ppi_ff']
+    rest = [i for i, c in enumerate(cases) if c.method != 'ppi_ff']
+    for idx in (ppi, rest):
+        if not idx:
+            continue
+        sub = [cases[i] for i in idx]
+        ctrl = make_controller(sub, joint, controller, gains)
+        refs = peers.shaped_references(sub, joint, controller, ref)
+        plant = JointPlant([true_joint(joint, c) for c in sub], controller.period)
+        for i in range(n_steps):
+            tau = ctrl.step(plant.measured_motor_angle, refs.position[i], refs.velocity[i],
+                            refs.acceleration[i], refs.jerk[i])
+            plant.step(tau)
+            link[i, idx] = plant.link_angle
+            torque[i, idx] = plant.applied_torque
     return link, torque
 
 
 def case_damping(case: Case, joint, controller, gains) -> float:
     """Smallest damping ratio of the linearised loop of one case (negative: unstable)."""
-    ctrl = build_controller([case], joint, controller, gains)
+    ctrl = make_controller([case], joint, controller, gains)
     state = ctrl.get_state()
 
     def fresh():
@@ -241,7 +262,10 @@ def _reduction(base: float, value: float) -> float:
     return 100.0 * (1.0 - value / base) if base and math.isfinite(base) and math.isfinite(value) else math.nan
 
 
-def markdown_table(rows: list[dict], methods=METHODS) -> str:
+TABLE_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff')
+
+
+def markdown_table(rows: list[dict], methods=TABLE_METHODS) -> str:
     """Per pose and corner: each method's delay and settling, and reductions against conventional."""
     by_key: dict[tuple, dict[str, dict]] = {}
     for row in rows:
@@ -308,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         print(summary_table(rows, robot.joints[0]))
         print()
         print(markdown_table(rows))
+        print('\n(peer methods per case: see the CSV)')
         print(f'\n{len(rows)} cases in {elapsed:.1f} s; table in {args.out / "joint_step.csv"}')
     return 0
 

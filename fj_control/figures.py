@@ -58,6 +58,9 @@ def tracking_figure(path: Path, ref, series: dict[str, np.ndarray], title: str) 
     plt.close(fig)
 
 
+FIGURE_METHODS = ('conventional', 'robust', 'robust_ff', 'ppi_ff', 'shaper_zv')
+
+
 def joint_step_figures(out: Path, ref, cases, link, torque, gains, ideal) -> None:
     """Write fig6 (gain schedule) and one tracking figure per pose (nominal plant)."""
     robust_gain_figure(out / 'fig6_robust_gain.png', gains)
@@ -65,7 +68,8 @@ def joint_step_figures(out: Path, ref, cases, link, torque, gains, ideal) -> Non
     for ratio in poses:
         series = {}
         for i, c in enumerate(cases):
-            if c.inertia_ratio == ratio and c.inertia_error == 0 and c.stiffness_error == 0:
+            if (c.inertia_ratio == ratio and c.inertia_error == 0 and c.stiffness_error == 0
+                    and c.method in FIGURE_METHODS):
                 series[c.method] = link[:, i]
         for c, run in ideal.items():
             if c.inertia_ratio == ratio:
@@ -79,7 +83,7 @@ def joint_step_figures(out: Path, ref, cases, link, torque, gains, ideal) -> Non
 def _summary_figure(path: Path, cases, link, torque, ref) -> None:
     from .core.metrics import servo_delay_50, settling_time
     plt = _plt()
-    methods = list(dict.fromkeys(c.method for c in cases))
+    methods = [m for m in dict.fromkeys(c.method for c in cases) if m in FIGURE_METHODS]
     poses = sorted({c.inertia_ratio for c in cases})
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     width = 0.8 / len(methods)
