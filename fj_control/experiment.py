@@ -1,5 +1,7 @@
 """``fj-experiment``: the paper's experiments, offline (no ROS in the loop).
 
+``fj-experiment path --out DIR`` runs the sec. 4.2 six-axis path (``path_experiment.py``).
+
 ``fj-experiment joint-step --out DIR`` runs the sec. 4.1 command-following test: axis 1,
 0 -> -10 deg at maximum acceleration, load inertia {0.2, 0.5, 1, 1.5, 2} x nominal, the
 true inertia and stiffness each at -20 %, 0, +20 % of what the controller assumes, for
@@ -322,6 +324,12 @@ def main(argv: list[str] | None = None) -> int:
     step.add_argument('--config', type=Path, default=None, help='robot YAML (default config/robot.yaml)')
     step.add_argument('--jerk', type=float, default=DEFAULT_JERK, help='reference jerk limit [rad/s^3]')
     step.add_argument('--no-figures', action='store_true')
+    sub.add_parser('path', add_help=False,
+                   help='sec. 4.2: six-axis rectangle path on the coupled plant (see path --help)')
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['path']:
+        from .path_experiment import main_path   # imports this module: import here, not on top
+        return main_path(argv[1:])
     args = parser.parse_args(argv)
     if args.command == 'joint-step':
         robot = load_robot(args.config)

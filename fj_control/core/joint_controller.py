@@ -153,7 +153,8 @@ class JointController:
 
         ``motor_angle`` is the encoder reading; the reference is the link's desired
         position, velocity, acceleration (and jerk, used by ``robust_ff`` only);
-        ``torque_offset`` is added before the limit (e.g. gravity compensation).
+        ``torque_offset`` is added before the limit (e.g. gravity compensation ``g(q_d)/r``);
+        the observer is fed the clipped torque minus the offset.
         """
         # 1. observer: predict with the applied torque, correct with the encoder angle
         pred = np.einsum('nij,nj->ni', self.phi, self.x_hat) + self.gamma * self.torque[:, None]
@@ -191,5 +192,7 @@ class JointController:
         if bad.any():
             self.fault |= bad
             clipped = np.where(bad, 0.0, clipped)
-        self.torque = clipped
+        # the observer's model has no load torque: it sees the torque net of the offset that
+        # compensates one (e.g. gravity), so a compensated load does not bias its estimates
+        self.torque = clipped - torque_offset
         return clipped
