@@ -26,6 +26,10 @@ setup(
     entry_points={
         'console_scripts': [
             'fj-experiment = fj_control.experiment:main',
+            'fj-sim = fj_control.bringup:main',
+            'controller_node = fj_control.nodes.controller_node:main',
+            'plant_node = fj_control.nodes.plant_node:main',
+            'gain_server_node = fj_control.nodes.gain_server_node:main',
         ],
     },
 )

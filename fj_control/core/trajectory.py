@@ -273,6 +273,8 @@ class TrajectorySampler:
         poly[:, :5, 1] = coefficients[:, 1:] * powers[1:, None]
         poly[:, :4, 2] = coefficients[:, 2:] * (powers[2:] * powers[1:-1])[:, None]
         self._poly = poly
+        # Jerk coefficients (S, 3, N): 6 c3 + 24 c4 tau + 60 c5 tau^2.
+        self._jerk_poly = coefficients[:, 3:] * (powers[3:] * powers[2:-1] * powers[1:-2])[:, None]
 
     @property
     def start_time(self) -> float:
@@ -317,6 +319,21 @@ class TrajectorySampler:
         for i in range(self._degree - 1, -1, -1):
             r = r * tau + c[i]
         return r[0], r[1], r[2]
+
+    def jerk(self, t: float) -> np.ndarray:
+        """Reference jerk (N,) at absolute time ``t``: the segment polynomial's third derivative.
+
+        Same boundary cases as :meth:`sample` (zero before the start and from the end on);
+        on a point, the jerk of the segment starting there. Zero for cubic segments
+        except their constant ``6 c3``.
+        """
+        t = float(t)
+        if t < self._start_time or t >= self._end_time:
+            return np.zeros(self._n)
+        k = bisect_right(self._starts, t) - 1
+        tau = t - self._starts[k]
+        c = self._jerk_poly[k]
+        return (c[2] * tau + c[1]) * tau + c[0]
 
     def sample_many(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised :meth:`sample` at times ``ts`` (K,); returns three (K, N) arrays."""

@@ -1,0 +1,23 @@
+# Controller and gain-server nodes (ROS 2 parameter format). The robot itself (joints,
+# per-joint physics, controller design) comes from robot.yaml, loaded first; these are
+# the nodes' own settings. Array parameters left out here default to [] (= none / 1.0).
+controller:
+  ros__parameters:
+    # conventional | modified | robust | robust_ff (changeable only while holding)
+    mode: robust
+    # relative inertia-ratio change (from the gain server) that redesigns a joint's
+    # observer and feedback; smaller changes only reschedule k
+    redesign_threshold: 0.02
+    # encoder silence before the zero-torque fault, in control periods of STEADY time;
+    # lockstep runs slower than real time on a loaded machine, so keep it generous
+    watchdog_periods: 500
+    diagnostics_period: 1.0
+    # robust_gain_override: [0.05]   # k for every joint instead of the schedule
+
+gain_server:
+  ros__parameters:
+    # JSON cache of the robust-gain schedules ("" = none, build at start: ~0.2 s per axis);
+    # rebuilt and rewritten when it no longer matches the design
+    cache_file: ""
+    # cache_file: /var/cache/fj_control/gain_schedule.json
+    # inertia_ratio: [1.0]           # load ratio per joint until /fj/load_inertia speaks

@@ -1,0 +1,313 @@
+"""``fj-sim``: the simulated system in ONE process (no ``ros2 launch``), and the sec. 4.1 run.
+
+``fj-sim run [--realtime]`` brings up the gain server, controller and plant (the nodes of
+``launch/sim.launch.py``, same config files) in one single-threaded executor until
+Ctrl-C. ``fj-sim joint-step --out DIR`` runs the sec. 4.1 step experiment through the ROS
+nodes in lockstep and prints the same tables as ``fj-experiment joint-step``
+(:func:`ros_joint_step`).
+
+DDS stays on this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST``
+when unset, before rclpy is imported.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Callable, Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from fj_control import experiment as ex  # noqa: E402
+from fj_control.core.metrics import step_metrics  # noqa: E402
+from fj_control.core.params import RobotConfig, load_robot  # noqa: E402
+from fj_control.nodes import (default_robot_file, robot_overrides,  # noqa: E402
+                              spin_until_stopped, stop_on_signals)
+from fj_control.nodes.controller_node import ControllerNode  # noqa: E402
+from fj_control.nodes.gain_server_node import GainServerNode  # noqa: E402
+from fj_control.nodes.plant_node import PlantNode  # noqa: E402
+from fj_msgs_py import qos, topics  # noqa: E402
+from fj_msgs_py.convert import (NameIndex, joint_state_to_arrays,  # noqa: E402
+                                points_to_trajectory_msg, stamp_to_ns)
+
+NS_PER_S = 1_000_000_000
+#: Method of the experiment -> (controller mode, use the exact LMI gain as override).
+METHOD_MODES = {
+    'conventional': ('conventional', False),
+    'modified': ('modified', False),
+    'robust': ('robust', True),
+    'robust_scheduled': ('robust', False),
+    'robust_ff': ('robust_ff', False),
+}
+#: The experiment's methods the controller node runs (the peers of fj_control.core.peers
+#: are offline only).
+ROS_METHODS = tuple(METHOD_MODES)
+START_TICKS = 100            # the trajectory starts at tick 100 (t = 0.1 s at 1 kHz)
+LOCKSTEP_WATCHDOG_S = 2.0    # steady-time watchdog in lockstep: longer than any tick here
+
+
+def config_file(name: str) -> Path | None:
+    """``config/<name>`` of the installed package (or the source tree)."""
+    robot = default_robot_file()
+    if robot is None:
+        return None
+    path = robot.parent / name
+    return path if path.is_file() else None
+
+
+# ------------------------------------------------------------------- spinning ---
+
+def spin_until(executor, done: Callable[[], bool], timeout: float, what: str) -> None:
+    """Spin ``executor`` until ``done()``; RuntimeError after ``timeout`` s of wall time."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.05)
+
+
+class Recorder(Node):
+    """Publishes a trajectory; records LINK_STATE_TRUE and TORQUE_COMMAND by stamp."""
+
+    def __init__(self, names: Sequence[str], **kwargs):
+        super().__init__('recorder', **kwargs)
+        self.names = NameIndex(names)
+        self.link: dict[int, np.ndarray] = {}
+        self.torque: dict[int, np.ndarray] = {}
+        deep = QoSProfile(depth=100_000, reliability=qos.STATE.reliability,
+                          durability=qos.STATE.durability)
+        self.create_subscription(JointState, topics.LINK_STATE_TRUE, self._on_link, deep)
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, deep)
+        self.trajectory_pub = self.create_publisher(JointTrajectory, topics.JOINT_TRAJECTORY,
+                                                    qos.TRAJECTORY)
+
+    def _on_link(self, msg: JointState) -> None:
+        self.link[stamp_to_ns(msg.header.stamp)] = joint_state_to_arrays(msg, self.names)[0]
+
+    def _on_torque(self, msg: JointState) -> None:
+        self.torque[stamp_to_ns(msg.header.stamp)] = joint_state_to_arrays(msg, self.names)[2]
+
+
+# -------------------------------------------------------------- the system ---
+
+def make_nodes(context, robot: RobotConfig, sim_mode: str = 'lockstep', mode: str | None = None,
+               controller_params: Sequence[Parameter] = (),
+               plant_params: Sequence[Parameter] = (),
+               gain_params: Sequence[Parameter] = (), param_files: Sequence[Path] = (),
+               services: bool = True):
+    """(gain server, controller, plant) in ``context`` for ``robot``.
+
+    Overrides win over ``param_files`` (``--params-file``); ``mode`` None keeps the
+    controller's configured mode.
+    """
+    cli = ['--ros-args'] + [a for f in param_files for a in ('--params-file', str(f))]
+    common = dict(context=context, cli_args=cli if param_files else None,
+                  start_parameter_services=services)
+    base = robot_overrides(robot)
+    sim = [Parameter('use_sim_time', value=sim_mode == 'lockstep')]
+    gain = GainServerNode(parameter_overrides=base + list(gain_params), **common)
+    modes = [] if mode is None else [Parameter('mode', value=mode)]
+    controller = ControllerNode(parameter_overrides=base + sim + modes + list(controller_params),
+                                **common)
+    plant = PlantNode(parameter_overrides=base + [Parameter('sim_mode', value=sim_mode)]
+                      + list(plant_params), **common)
+    return gain, controller, plant
+
+
+# ------------------------------------------------------- sec. 4.1 through ROS ---
+
+def virtual_robot(robot: RobotConfig, count: int) -> RobotConfig:
+    """``count`` copies of axis 1 named ``c00, c01, ...`` (one per case)."""
+    joint = robot.joints[0]
+    joints = tuple(dataclasses.replace(joint, name=f'c{i:02d}') for i in range(count))
+    return RobotConfig(joints=joints, controller=robot.controller)
+
+
+def default_corners(ratios=ex.RATIOS, errors=ex.ERRORS) -> list[tuple[float, float, float]]:
+    """(inertia ratio, inertia error, stiffness error) per virtual joint, in ``ex.grid`` order."""
+    return [(r, ie, ke) for r in ratios for ie in errors for ke in errors]
+
+
+def reference_message(names: Sequence[str], ref, start_ns: int) -> JointTrajectory:
+    """The move as dense points every period (p, v, a) up to the first sample at rest."""
+    n_move = max(1, math.ceil(ref.duration / ref.period - 1e-9))
+    k = np.arange(n_move + 1)
+    ones = np.ones((1, len(names)))
+    return points_to_trajectory_msg(
+        names, ref.t[k], ref.position[k, None] * ones, ref.velocity[k, None] * ones,
+        ref.acceleration[k, None] * ones, start_time_ns=start_ns)
+
+
+def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook,
+               cache_file: Path | None = None, timeout: float = 300.0) -> tuple:
+    """One method through the ROS nodes in lockstep; returns (link, torque), (steps, N)."""
+    mode, exact = METHOD_MODES[method]
+    n = len(corners)
+    vrobot = virtual_robot(robot, n)
+    names = vrobot.names
+    ratios = [c[0] for c in corners]
+    period_ns = round(robot.controller.period * NS_PER_S)
+    start_ns = START_TICKS * period_ns
+    steps = len(ref.t)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        controller_params = [Parameter('watchdog_periods', value=round(
+            LOCKSTEP_WATCHDOG_S / robot.controller.period))]
+        if exact:
+            controller_params.append(Parameter('robust_gain_override', value=[
+                gains.gain('exact', r) for r in ratios]))
+        gain_params = [Parameter('inertia_ratio', value=[float(r) for r in ratios])]
+        if cache_file is not None:
+            gain_params.append(Parameter('cache_file', value=str(cache_file)))
+        plant_params = [Parameter('autostart', value=False),
+                        Parameter('inertia_ratio', value=[float(c[0]) for c in corners]),
+                        Parameter('inertia_error', value=[float(c[1]) for c in corners]),
+                        Parameter('stiffness_error', value=[float(c[2]) for c in corners])]
+        gain, controller, plant = make_nodes(context, vrobot, 'lockstep', mode,
+                                             controller_params, plant_params, gain_params,
+                                             services=False)
+        recorder = Recorder(names, context=context, start_parameter_services=False)
+        nodes = [gain, controller, plant, recorder]
+        for node in nodes:
+            executor.add_node(node)
+        servo = controller.servo
+        want = np.asarray(ratios, dtype=float)
+        spin_until(executor, lambda: servo.gains is not None
+                   and np.array_equal(servo.design_ratio, want), 30.0, 'the gains')
+        spin_until(executor, lambda: recorder.trajectory_pub.get_subscription_count() > 0,
+                   30.0, 'the controller to subscribe to the trajectory')
+        recorder.trajectory_pub.publish(reference_message(names, ref, start_ns))
+        spin_until(executor, lambda: servo.reference.pending, 30.0, 'the trajectory')
+        spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
+                   'the controller to subscribe to the encoders')
+        plant.start()
+        last_link = start_ns + steps * period_ns
+        last_torque = start_ns + (steps - 1) * period_ns
+        spin_until(executor, lambda: last_link in recorder.link
+                   and last_torque in recorder.torque, timeout, f'{method} to finish')
+        if servo.faulted:
+            raise RuntimeError(f'{method}: controller faulted: {servo.watchdog.reason}')
+        # offline convention: sample i pairs the reference at t_i with the link after step i
+        link = np.array([recorder.link[start_ns + (i + 1) * period_ns] for i in range(steps)])
+        torque = np.array([recorder.torque[start_ns + i * period_ns] for i in range(steps)])
+        return link, torque
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def ros_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=ROS_METHODS,
+                   jerk: float = ex.DEFAULT_JERK, corners=None, damping: bool = True,
+                   cache_file: Path | None = None) -> list[dict]:
+    """Sec. 4.1 through the ROS nodes (lockstep): one row per case, as ``ex.joint_step``.
+
+    Per method, one controller and one plant node of N virtual joints (copies of axis
+    1, one per corner: assumed inertia ratio, true inertia and stiffness error); the
+    jerk-limited reference of the offline run goes out as one dense JointTrajectory with
+    an explicit start stamp; the true link angles come from LINK_STATE_TRUE, the torques
+    from TORQUE_COMMAND. Writes ``out/joint_step_ros.csv`` when ``out`` is given.
+    """
+    robot = robot or load_robot()
+    joint, controller = robot.joints[0], robot.controller
+    ref = ex.axis_reference(joint, controller.period, jerk)
+    gains = ex.GainBook(joint, controller)
+    corners = default_corners() if corners is None else [tuple(c) for c in corners]
+    if out is not None and cache_file is None:
+        cache_file = Path(out) / 'gain_schedule_ros.json'
+    rows = []
+    for method in methods:
+        link, torque = run_method(method, robot, corners, ref, gains, cache_file)
+        for i, (ratio, ie, ke) in enumerate(corners):
+            case = ex.Case(ratio, ie, ke, method)
+            m = step_metrics(ref.t, ref.position, link[:, i], torque[:, i], ref.duration)
+            row = dataclasses.asdict(case)
+            row.update(dataclasses.asdict(m))
+            row['zeta_min'] = (ex.case_damping(case, joint, controller, gains) if damping
+                               else math.nan)
+            rows.append(row)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        ex.write_csv(Path(out) / 'joint_step_ros.csv', rows)
+    return rows
+
+
+# ------------------------------------------------------------------------ CLI ---
+
+def run(sim_mode: str, mode: str | None = None) -> int:
+    """Bring the system up from the package config files and spin until Ctrl-C.
+
+    The nodes' main idiom, with the three nodes in one executor (see
+    ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event).
+    """
+    stop = stop_on_signals()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    files = [f for f in (config_file('robot.yaml'), config_file('controller.yaml'),
+                         config_file('plant.yaml')) if f is not None]
+    robot = load_robot(files[0]) if files else load_robot()
+    nodes = []
+    try:
+        nodes = list(make_nodes(None, robot, sim_mode, mode, param_files=files))
+        nodes[1].get_logger().info(f'fj-sim up: {sim_mode}, mode '
+                                   f'{nodes[1].servo.settings.mode}; Ctrl-C to stop')
+        spin_until_stopped(stop, *nodes)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='fj-sim', description=__doc__.split('\n')[0])
+    sub = parser.add_subparsers(dest='command')
+    up = sub.add_parser('run', help='bring up gain server, controller and plant (default)')
+    up.add_argument('--realtime', action='store_true', help='real-time plant (default lockstep)')
+    up.add_argument('--mode', default=None, help='controller mode (default: controller.yaml)')
+    step = sub.add_parser('joint-step', help='sec. 4.1 step experiment through the ROS nodes')
+    step.add_argument('--out', type=Path, default=Path('results'), help='output folder')
+    step.add_argument('--config', type=Path, default=None, help='robot YAML')
+    step.add_argument('--jerk', type=float, default=ex.DEFAULT_JERK,
+                      help='reference jerk limit [rad/s^3]')
+    step.add_argument('--methods', nargs='+', default=list(ROS_METHODS),
+                      choices=list(ROS_METHODS))
+    args = parser.parse_args(argv)
+    if args.command in (None, 'run'):
+        return run('realtime' if getattr(args, 'realtime', False) else 'lockstep',
+                   getattr(args, 'mode', None))
+    robot = load_robot(args.config)
+    start = time.perf_counter()
+    rows = ros_joint_step(args.out, robot, methods=tuple(args.methods), jerk=args.jerk)
+    elapsed = time.perf_counter() - start
+    print(f'# sec. 4.1 joint step through ROS (lockstep): axis 1, {ex.MOVE_DEG:g} deg, '
+          f'jerk-limited at {args.jerk:g} rad/s^3\n')
+    print(ex.summary_table(rows, robot.joints[0], tuple(args.methods)))
+    print()
+    print(ex.markdown_table(rows, tuple(args.methods)))
+    print(f'\n{len(rows)} cases in {elapsed:.1f} s; table in {args.out / "joint_step_ros.csv"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

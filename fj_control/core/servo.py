@@ -1,0 +1,749 @@
+"""The controller node's logic, pure: trajectory handling, modes, gains, watchdog, sanitising.
+
+The node only converts messages to arrays and calls :class:`Servo`; nothing here reads a
+clock, logs or imports a message type. Time comes in two kinds, both passed in:
+
+* **tick time** ``t_ns`` (int nanoseconds): the stamp of the encoder message. The drive
+  cycle is the clock: one control step per encoder message, and every reference sample
+  is taken at the tick's stamp (in lockstep that is ``/clock``; in real time the drive's
+  sample time).
+* **steady time** ``now_s`` (float seconds, monotonic wall clock) for the watchdog only.
+  In lockstep ``/clock`` stops when the plant stops, so a staleness check on the node's
+  (sim) clock would never fire; a steady clock keeps running whatever the time source.
+  The timeout is ``watchdog_periods * period`` of steady time: in real time that is the
+  number of missed drive cycles; in lockstep pick it larger than the slowest tick the
+  machine can take (the bring-up uses 2 s), since sim time may run slower than real time.
+
+Trajectory semantics (as joint_trajectory_controller users expect, see
+:class:`TrajectoryHandler`): a new trajectory replaces the active one from the reference
+state (position, velocity, acceleration) held at its start time, so the reference does
+not jump unless the trajectory's first point is at ``time_from_start = 0`` (then that
+point is taken, as in JTC); stamp 0 starts at the current tick; a future stamp lets the
+active motion continue until then; a stamp before the current tick is rejected; without
+a trajectory the reference holds still.
+
+Modes map onto the batched controller exactly as the offline experiment's methods do
+(``fj_control.experiment.SETUPS``): ``robust`` is the experiment's ``robust_scheduled``
+(k from the gain server's schedule, or the controller's own schedule until gains arrive)
+and becomes the experiment's ``robust`` when ``robust_gain_override`` gives the exact
+LMI gains. ``robust_ff`` needs the reference jerk, which a JointTrajectory does not carry:
+it is the interpolating polynomial's (``TrajectorySampler.jerk``). For dense points of a
+jerk-limited move this equals the planner's jerk except in the periods holding a phase
+switch, so robust_ff through ROS is close to, not identical with, the offline run (sec.
+4.1 when written: delay within 10 us, peak torque within 4 %; the settling time, a band
+crossing, moves more); the other modes reproduce it bit for bit. A
+mode change is accepted only while holding and re-initialises the loop there (the
+modes differ in structure: robust_ff has its own observer and poles).
+
+Load inertia: the gains carry each joint's inertia ratio; when it moves more than
+``redesign_threshold`` (relative) from the ratio the joint's observer and feedback were
+designed for, the joint is redesigned (``design_joint``, ~1 ms per distinct design,
+cached) and swapped in bumplessly (estimated state kept, integrator rescaled so its
+torque share is unchanged). This runs synchronously in the gains callback, off the
+encoder path: deterministic in lockstep; in real time a large change can cost one late
+tick, acceptable for a value that changes with the pose, not per tick.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, NamedTuple, Sequence
+
+import numpy as np
+
+from fj_control.core.joint_controller import JointController, JointDesign, design_joint
+from fj_control.core.params import ControllerParams, JointParams, RobotConfig
+from fj_control.core.schedule import GainSchedule
+from fj_control.core.trajectory import (TrajectoryError, TrajectoryPoints, TrajectorySampler,
+                                        validate_points)
+from fj_control.experiment import SETUPS, MethodSetup
+
+NS_PER_S = 1_000_000_000
+
+#: Controller modes and the experiment method (per-joint numbers) each one runs.
+MODES: dict[str, MethodSetup] = {
+    'conventional': SETUPS['conventional'],
+    'modified': SETUPS['modified'],
+    'robust': SETUPS['robust_scheduled'],
+    'robust_ff': SETUPS['robust_ff'],
+}
+#: Columns of the gain table the gain server publishes (the contract requires the first
+#: three; ``_ff`` are the schedule for ``robust_ff``, designed with ``ff_weight_d``).
+GAIN_TABLE_FIELDS = ('inertia_ratio', 'robust_gain_k', 'robust_P', 'robust_gain_k_ff',
+                     'robust_P_ff')
+#: Columns of one tick's state table (fj_msgs_py CONTROLLER_STATE_FIELDS order).
+STATE_COLUMNS = ('reference', 'reference_velocity', 'modified_reference', 'link_angle_estimate',
+                 'link_velocity_estimate', 's', 'torque')
+
+
+# ------------------------------------------------------------------ reference ---
+
+class ReferenceSample(NamedTuple):
+    """Link reference at one tick, each (N,)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Pending:
+    points: TrajectoryPoints
+    start_ns: int | None      # None: start at the next tick
+
+
+class TrajectoryHandler:
+    """Active trajectory, one pending (future) trajectory, and hold; on integer-ns tick time.
+
+    Each trajectory samples on its own time origin (its start stamp): the sampler is
+    built with ``start_time = 0`` and sampled at ``(t_ns - start_ns) / 1e9``, which for
+    ticks on the points' grid is bit-identical to the points' own times, so dense points
+    are reproduced exactly.
+
+    Boundary cases:
+
+    * before :meth:`reset` no position is known: :meth:`sample` raises;
+    * :meth:`submit` with ``start_ns == 0``: start at the last tick (the reference state
+      given there is the start state); before any tick, at the first tick;
+    * ``start_ns`` before the last tick: rejected (the state there is gone);
+    * a later submit replaces a pending one; at the first tick ``t >= start`` the pending
+      trajectory becomes active, starting from the previous source's state *at its start
+      time* (the active trajectory, or the hold with zero velocity and acceleration);
+    * from the trajectory's last point on: hold its last position, no trajectory active.
+    """
+
+    def __init__(self, n: int):
+        self.n = int(n)
+        self._hold: np.ndarray | None = None
+        self._active: TrajectorySampler | None = None
+        self._active_start_ns = 0
+        self._pending: _Pending | None = None
+        self.last_tick_ns: int | None = None
+        self.activation_errors: list[str] = []
+
+    # --- state ------------------------------------------------------------------------
+
+    @property
+    def holding(self) -> bool:
+        """True when no trajectory is active or pending."""
+        return self._active is None and self._pending is None
+
+    @property
+    def active(self) -> bool:
+        return self._active is not None
+
+    @property
+    def pending(self) -> bool:
+        return self._pending is not None
+
+    @property
+    def sampler(self) -> TrajectorySampler | None:
+        """The active trajectory's sampler (its own time origin), or None."""
+        return self._active
+
+    @property
+    def hold_position(self) -> np.ndarray | None:
+        return None if self._hold is None else self._hold.copy()
+
+    @property
+    def end_ns(self) -> int | None:
+        """Tick time at which the active trajectory ends (None when none is active)."""
+        if self._active is None:
+            return None
+        return self._active_start_ns + round(self._active.end_time * NS_PER_S)
+
+    def reset(self, position, keep_pending: bool = False) -> None:
+        """Hold ``position`` (N,), dropping the active trajectory and (unless ``keep_pending``,
+        used at the first tick) a pending one."""
+        position = np.array(position, dtype=float)
+        if position.shape != (self.n,) or not np.all(np.isfinite(position)):
+            raise ValueError(f'hold position must be {self.n} finite values, got {position!r}')
+        self._hold = position
+        self._active = None
+        if not keep_pending:
+            self._pending = None
+
+    # --- commands -----------------------------------------------------------------------
+
+    def submit(self, points: TrajectoryPoints, start_ns: int = 0) -> str:
+        """Queue ``points`` to start at ``start_ns`` (0 = now); '' or why it was rejected.
+
+        A rejected trajectory changes nothing.
+        """
+        reason = validate_points(points)
+        if reason:
+            return reason
+        if points.positions.shape[1] != self.n:
+            return f'trajectory has {points.positions.shape[1]} joints, controller has {self.n}'
+        start_ns = int(start_ns)
+        if start_ns < 0:
+            return f'start stamp must be >= 0, got {start_ns} ns'
+        if start_ns == 0:
+            start = self.last_tick_ns
+        else:
+            if self.last_tick_ns is not None and start_ns < self.last_tick_ns:
+                return (f'start stamp {start_ns / NS_PER_S:.9f} s is before the current time '
+                        f'{self.last_tick_ns / NS_PER_S:.9f} s (use 0 to start now)')
+            start = start_ns
+        self._pending = _Pending(points, start)
+        return ''
+
+    def _state_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._active is not None:
+            return self._active.sample((t_ns - self._active_start_ns) / NS_PER_S)
+        return self._hold.copy(), np.zeros(self.n), np.zeros(self.n)
+
+    def sample(self, t_ns: int) -> ReferenceSample:
+        """Reference at tick ``t_ns``; activates a due pending trajectory, ends a finished one."""
+        if self._hold is None:
+            raise RuntimeError('TrajectoryHandler.sample before reset(): no hold position')
+        t_ns = int(t_ns)
+        pending = self._pending
+        if pending is not None:
+            start = t_ns if pending.start_ns is None else pending.start_ns
+            if t_ns >= start:
+                self._pending = None
+                p, v, a = self._state_at(start)
+                try:
+                    self._active = TrajectorySampler(pending.points, 0.0, p, v, a)
+                    self._active_start_ns = start
+                except TrajectoryError as exc:   # validated on submit; kept for safety
+                    self.activation_errors.append(str(exc))
+        self.last_tick_ns = t_ns
+        zero = np.zeros(self.n)
+        if self._active is not None:
+            tau = (t_ns - self._active_start_ns) / NS_PER_S
+            if self._active.is_done(tau):
+                self._hold = self._active.sample(tau)[0].copy()
+                self._active = None
+            else:
+                p, v, a = self._active.sample(tau)
+                return ReferenceSample(p, v, a, self._active.jerk(tau))
+        return ReferenceSample(self._hold.copy(), zero, zero.copy(), zero.copy())
+
+
+# ------------------------------------------------------------------- watchdog ---
+
+class Watchdog:
+    """Encoder staleness on steady time: ``waiting`` -> ``running`` -> ``fault`` -> (reset).
+
+    ``feed(now)`` on every good encoder message; ``check(now)`` from a periodic timer
+    returns True when it trips (no feed for more than ``timeout`` s while running).
+    ``trip(reason)`` enters the fault from elsewhere (e.g. a non-finite torque). The
+    fault is latched: only ``reset(now)`` leaves it, and only when encoders are fresh
+    again (fed within ``timeout`` of ``now``); it returns '' or why it refused.
+    """
+
+    WAITING, RUNNING, FAULT = 'waiting', 'running', 'fault'
+
+    def __init__(self, timeout: float):
+        self.timeout = float(timeout)
+        self.state = self.WAITING
+        self.reason = ''
+        self.last_feed: float | None = None
+        self.trips = 0
+
+    def feed(self, now: float) -> None:
+        self.last_feed = float(now)
+        if self.state == self.WAITING:
+            self.state = self.RUNNING
+
+    def check(self, now: float) -> bool:
+        if self.state != self.RUNNING or self.last_feed is None:
+            return False
+        silent = float(now) - self.last_feed
+        if silent > self.timeout:
+            self.trip(f'no encoder message for {silent:.3f} s (timeout {self.timeout:.3f} s)')
+            return True
+        return False
+
+    def trip(self, reason: str) -> None:
+        if self.state != self.FAULT:
+            self.trips += 1
+        self.state, self.reason = self.FAULT, reason
+
+    def reset(self, now: float, last_seen: float | None = None) -> str:
+        """Leave the fault if encoders arrived within ``timeout`` (``last_seen``: the last
+        well-formed message even if not fed, e.g. a restarted plant's older stamps)."""
+        seen = self.last_feed if last_seen is None else last_seen
+        if seen is None:
+            return 'no encoder message received yet'
+        silent = float(now) - seen
+        if silent > self.timeout:
+            return f'encoder messages still stale (last {silent:.3f} s ago)'
+        self.last_feed = max(seen, self.last_feed or seen)
+        self.state, self.reason = self.RUNNING, ''
+        return ''
+
+
+def sanitise_torque(torque, limit) -> tuple[np.ndarray, np.ndarray]:
+    """``(torque, bad)``: non-finite entries zeroed (``bad`` marks them), clipped to +-limit."""
+    torque = np.asarray(torque, dtype=float)
+    bad = ~np.isfinite(torque)
+    clean = np.clip(np.where(bad, 0.0, torque), -limit, limit)
+    return clean, bad
+
+
+# -------------------------------------------------------------------- schedules ---
+
+def ff_controller(controller: ControllerParams) -> ControllerParams:
+    """The design ``robust_ff`` uses for its observer, feedback and schedule (as the
+    experiment: ``controller.tracking()``, its own lambda, D and poles)."""
+    return controller.tracking()
+
+
+def _anonymous(joint: JointParams) -> JointParams:
+    return dataclasses.replace(joint, name='')
+
+
+SCHEDULE_SET_FORMAT = 'fj_control.gain_schedule_set'
+
+
+@dataclass(frozen=True)
+class ScheduleSet:
+    """Per joint, the robust-gain schedule (``robust``) and the ``robust_ff`` one."""
+
+    robust: Mapping[str, GainSchedule]
+    robust_ff: Mapping[str, GainSchedule]
+
+    @classmethod
+    def build(cls, robot: RobotConfig, cached: 'ScheduleSet | None' = None) -> 'ScheduleSet':
+        """Schedules for every joint; reuses ``cached`` ones that still match the design.
+
+        Joints with identical parameters (e.g. virtual copies of one axis) share one LMI
+        solve; each keeps its own name.
+        """
+        memo: dict[Any, dict] = {}
+        tables: dict[str, dict[str, GainSchedule]] = {'robust': {}, 'robust_ff': {}}
+        designs = {'robust': robot.controller, 'robust_ff': ff_controller(robot.controller)}
+        for kind, controller in designs.items():
+            old = getattr(cached, kind) if cached is not None else {}
+            for joint in robot.joints:
+                found = old.get(joint.name)
+                if found is not None and found.matches(joint, controller):
+                    tables[kind][joint.name] = found
+                    continue
+                key = (_anonymous(joint), controller)
+                if key not in memo:
+                    memo[key] = GainSchedule.build(joint, controller).to_dict()
+                data = dict(memo[key], joint=joint.name)
+                tables[kind][joint.name] = GainSchedule.from_dict(data)
+        return cls(robust=tables['robust'], robust_ff=tables['robust_ff'])
+
+    def matches(self, robot: RobotConfig) -> bool:
+        """Whether every joint has schedules matching ``robot``'s design."""
+        ff = ff_controller(robot.controller)
+        return all(j.name in self.robust and self.robust[j.name].matches(j, robot.controller)
+                   and j.name in self.robust_ff and self.robust_ff[j.name].matches(j, ff)
+                   for j in robot.joints)
+
+    def table(self, names: Sequence[str], ratios) -> np.ndarray:
+        """Gain table (N, 5), columns ``GAIN_TABLE_FIELDS``, at inertia ratios (N,)."""
+        rows = []
+        for name, ratio in zip(names, np.asarray(ratios, dtype=float)):
+            rho = float(ratio)
+            normal, ff = self.robust[name], self.robust_ff[name]
+            rows.append([rho, float(normal.gain(rho)), float(normal.P(rho)),
+                         float(ff.gain(rho)), float(ff.P(rho))])
+        return np.array(rows, dtype=float).reshape(len(rows), len(GAIN_TABLE_FIELDS))
+
+    def to_dict(self) -> dict:
+        """JSON-ready mapping (each schedule as ``GainSchedule.to_dict``)."""
+        return {'format': SCHEDULE_SET_FORMAT, 'version': 1,
+                'robust': {n: s.to_dict() for n, s in self.robust.items()},
+                'robust_ff': {n: s.to_dict() for n, s in self.robust_ff.items()}}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> 'ScheduleSet':
+        """Inverse of :meth:`to_dict`; raises ValueError on a wrong format."""
+        if not isinstance(data, Mapping) or data.get('format') != SCHEDULE_SET_FORMAT:
+            raise ValueError(f'not a schedule set (format must be {SCHEDULE_SET_FORMAT!r})')
+        try:
+            return cls(robust={n: GainSchedule.from_dict(d) for n, d in data['robust'].items()},
+                       robust_ff={n: GainSchedule.from_dict(d)
+                                  for n, d in data['robust_ff'].items()})
+        except (KeyError, AttributeError, TypeError) as exc:
+            raise ValueError(f'schedule set is missing or has a bad field: {exc}') from exc
+
+
+def inertia_to_ratio(joints: Sequence[JointParams], inertia) -> np.ndarray:
+    """Load inertia J_L [kg m^2] (N,) -> ratio to each joint's nominal ``link_inertia``."""
+    inertia = np.asarray(inertia, dtype=float)
+    return inertia / np.array([j.link_inertia for j in joints])
+
+
+def per_joint(values: Sequence[float], n: int, default: float, label: str) -> np.ndarray:
+    """A per-joint array parameter: [] -> default, one value -> every joint, else N values."""
+    values = np.asarray(list(values), dtype=float)
+    if values.size == 0:
+        return np.full(n, float(default))
+    if values.size == 1:
+        return np.full(n, float(values[0]))
+    if values.size != n:
+        raise ValueError(f'{label}: {values.size} values for {n} joints (give 0, 1 or {n})')
+    return values
+
+
+def validate_per_joint(values: Sequence[float], n: int, label: str, low: float | None = None,
+                       low_inclusive: bool = True) -> str:
+    """'' if ``values`` is a valid per-joint array (0, 1 or N finite values above ``low``)."""
+    try:
+        array = per_joint(values, n, 0.0 if low is None else max(low, 0.0) + 1.0, label)
+    except (TypeError, ValueError) as exc:
+        return str(exc)
+    if not np.all(np.isfinite(array)):
+        return f'{label}: values must be finite, got {list(values)}'
+    if low is not None:
+        bad = array < low if low_inclusive else array <= low
+        if bad.any():
+            relation = '>=' if low_inclusive else '>'
+            return f'{label}: values must be {relation} {low:g}, got {list(values)}'
+    return ''
+
+
+# ------------------------------------------------------------------------ servo ---
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """The live-changeable part of the controller (parameters of the node)."""
+
+    mode: str = 'robust'
+    slope: float = 40.0              # lambda of the paper's method [1/s]
+    ff_slope: float = 20.0           # lambda of robust_ff [1/s]
+    robust_gain_override: tuple[float, ...] = ()   # () none, (k,) every joint, or N values
+    redesign_threshold: float = 0.02  # relative inertia-ratio change that triggers a redesign
+    watchdog_periods: int = 50       # encoder silence [periods of steady time] before fault
+
+    @classmethod
+    def from_controller(cls, controller: ControllerParams, **changes) -> 'ServoSettings':
+        return cls(slope=controller.slope, ff_slope=controller.ff_slope, **changes)
+
+
+def validate_settings(s: ServoSettings, n: int) -> str:
+    """'' if ``s`` is usable for ``n`` joints, else the reason."""
+    if s.mode not in MODES:
+        return f'mode must be one of {list(MODES)}, got {s.mode!r}'
+    for label in ('slope', 'ff_slope'):
+        value = getattr(s, label)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            return f'{label} must be positive and finite, got {value!r}'
+    reason = validate_per_joint(s.robust_gain_override, n, 'robust_gain_override', low=0.0)
+    if reason:
+        return reason
+    if not (math.isfinite(s.redesign_threshold) and 0.0 <= s.redesign_threshold < 1.0):
+        return f'redesign_threshold must be in [0, 1), got {s.redesign_threshold!r}'
+    if not (isinstance(s.watchdog_periods, int) and s.watchdog_periods >= 1):
+        return f'watchdog_periods must be an integer >= 1, got {s.watchdog_periods!r}'
+    return ''
+
+
+@dataclass(frozen=True)
+class GainUpdate:
+    """Gains from the gain server, joints in the controller's order."""
+
+    inertia_ratio: np.ndarray
+    robust_gain_k: np.ndarray
+    robust_gain_k_ff: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """What one encoder message produced: torques (N,) and the state table (N, 7)."""
+
+    stamp_ns: int
+    torque: np.ndarray
+    state: np.ndarray
+    repeated: bool = False      # same stamp as the previous tick: the previous answer again
+
+
+class Servo:
+    """N joints' observer + feedback + modification, driven by encoder ticks.
+
+    Parameters
+    ----------
+    robot : the joints (nominal) and the controller design.
+    settings : live settings (mode, slopes, override, thresholds); validated.
+    schedules : the controller's own gain schedules (fallback until the gain server
+        speaks); built on first need if not given.
+    """
+
+    def __init__(self, robot: RobotConfig, settings: ServoSettings | None = None,
+                 schedules: ScheduleSet | None = None):
+        self.robot = robot
+        self.joints = robot.joints
+        self.names = robot.names
+        self.n = len(self.joints)
+        self.period = robot.controller.period
+        self.period_ns = round(self.period * NS_PER_S)
+        settings = settings or ServoSettings.from_controller(robot.controller)
+        reason = validate_settings(settings, self.n)
+        if reason:
+            raise ValueError(reason)
+        self.settings = settings
+        self.r = np.array([j.gear_ratio for j in self.joints])
+        self.limit = np.array([j.torque_limit for j in self.joints])
+        self._design_cache: dict[tuple, JointDesign] = {}
+        self.design_ratio = np.ones(self.n)
+        self.controller = self._new_controller(self.design_ratio, settings.mode)
+        self.reference = TrajectoryHandler(self.n)
+        self.watchdog = Watchdog(settings.watchdog_periods * self.period)
+        self.gains: GainUpdate | None = None
+        self.schedules = schedules
+        self.gain_source = 'none'
+        self.measured: np.ndarray | None = None
+        self._received: tuple[float, np.ndarray] | None = None   # steady time, angle
+        self.last_stamp_ns: int | None = None
+        self._last: TickOutput | None = None
+        self.counters = dict(ticks=0, dropped=0, stale=0, repeated=0, redesigns=0,
+                             rejected_trajectories=0)
+        self._ensure_schedules(settings)
+        self._apply_mode()
+
+    # --- designs and gains ---------------------------------------------------------------
+
+    def _design(self, joint: JointParams, ratio: float, disturbance: bool) -> JointDesign:
+        assumed = joint.at_inertia(float(ratio))
+        key = (_anonymous(assumed), disturbance)
+        if key not in self._design_cache:
+            design = ff_controller(self.robot.controller) if disturbance else self.robot.controller
+            self._design_cache[key] = design_joint(assumed, design, disturbance=disturbance)
+        return self._design_cache[key]
+
+    def _new_controller(self, ratio, mode: str) -> JointController:
+        """A controller designed at ``ratio`` (N,) for ``mode``, at rest at zero.
+
+        As ``experiment.build_controller``: robust_ff is designed with
+        ``ff_controller(...)`` and estimates the torque disturbance.
+        """
+        disturbance = bool(MODES[mode].feedforward)
+        designs = [self._design(j, rho, disturbance) for j, rho in zip(self.joints, ratio)]
+        return JointController(designs, np.zeros(self.n), np.zeros(self.n))
+
+    def _needs_schedule(self, settings: ServoSettings) -> str | None:
+        setup = MODES[settings.mode]
+        if setup.gain == 'none' or settings.robust_gain_override:
+            return None
+        return setup.gain
+
+    def _ensure_schedules(self, settings: ServoSettings) -> None:
+        if self.schedules is None and self._needs_schedule(settings) is not None:
+            self.schedules = ScheduleSet.build(self.robot)
+
+    def robust_gains(self) -> np.ndarray:
+        """The k in force per joint for the current mode (0 for non-robust modes)."""
+        s = self.settings
+        setup = MODES[s.mode]
+        if setup.gain == 'none':
+            self.gain_source = 'none'
+            return np.zeros(self.n)
+        if s.robust_gain_override:
+            self.gain_source = 'override'
+            return per_joint(s.robust_gain_override, self.n, 0.0, 'robust_gain_override')
+        g = self.gains
+        if g is not None and setup.gain == 'scheduled':
+            self.gain_source = 'gain_server'
+            return g.robust_gain_k.copy()
+        if g is not None and setup.gain == 'scheduled_ff' and g.robust_gain_k_ff is not None:
+            self.gain_source = 'gain_server'
+            return g.robust_gain_k_ff.copy()
+        self.gain_source = 'own_schedule'
+        table = self.schedules.robust if setup.gain == 'scheduled' else self.schedules.robust_ff
+        ratio = self.design_ratio if g is None else g.inertia_ratio
+        return np.array([float(table[name].gain(float(rho)))
+                         for name, rho in zip(self.names, ratio)])
+
+    def _apply_mode(self) -> None:
+        s, c = self.settings, self.controller
+        setup = MODES[s.mode]
+        c.modification = np.full(self.n, setup.modification)
+        c.feedforward = np.full(self.n, setup.feedforward)
+        c.slope = np.full(self.n, float(getattr(s, setup.slope_field)))
+        c.set_robust_gain(self.robust_gains())
+
+    def _redesign(self, ratio: np.ndarray) -> None:
+        old = self.controller
+        new = self._new_controller(ratio, self.settings.mode)
+        k_old, k_new = old.k[:, 0], new.k[:, 0]
+        scale = np.divide(k_old, k_new, out=np.ones(self.n), where=k_new != 0)
+        new.x_hat, new.torque = old.x_hat.copy(), old.torque.copy()
+        new.iota = old.iota * scale          # same integral torque: bumpless
+        new.theta_m0 = old.theta_m0.copy()
+        new.theta_f, new.s = old.theta_f.copy(), old.s.copy()
+        new.fault = old.fault.copy()
+        new.slope = old.slope.copy()
+        self.controller = new
+        self.design_ratio = np.asarray(ratio, dtype=float).copy()
+        self.counters['redesigns'] += 1
+
+    def set_gains(self, update: GainUpdate) -> str:
+        """Take gains from the gain server; redesign joints whose ratio moved; '' or why not."""
+        arrays = {'inertia_ratio': update.inertia_ratio, 'robust_gain_k': update.robust_gain_k}
+        if update.robust_gain_k_ff is not None:
+            arrays['robust_gain_k_ff'] = update.robust_gain_k_ff
+        for label, values in arrays.items():
+            values = np.asarray(values, dtype=float)
+            if values.shape != (self.n,) or not np.all(np.isfinite(values)):
+                return f'{label} must be {self.n} finite values, got {values!r}'
+            if label == 'inertia_ratio' and np.any(values <= 0):
+                return f'inertia_ratio must be positive, got {values!r}'
+            if np.any(values < 0):
+                return f'{label} must be >= 0, got {values!r}'
+        ratio = np.array(update.inertia_ratio, dtype=float)
+        self.gains = GainUpdate(ratio, np.array(update.robust_gain_k, dtype=float),
+                                None if update.robust_gain_k_ff is None
+                                else np.array(update.robust_gain_k_ff, dtype=float))
+        moved = np.abs(ratio / self.design_ratio - 1.0) > self.settings.redesign_threshold
+        if moved.any():
+            self._redesign(np.where(moved, ratio, self.design_ratio))
+        self._apply_mode()
+        return ''
+
+    def _prepare(self, changes: Mapping[str, Any]) -> tuple[ServoSettings | None, str]:
+        try:
+            new = dataclasses.replace(self.settings, **changes)
+        except TypeError as exc:
+            return None, str(exc)
+        if 'robust_gain_override' in changes:
+            new = dataclasses.replace(new, robust_gain_override=tuple(
+                float(v) for v in new.robust_gain_override))
+        reason = validate_settings(new, self.n)
+        if reason:
+            return None, reason
+        if new.mode != self.settings.mode and not self.reference.holding:
+            return None, (f'mode can change only while holding; a trajectory is '
+                          f'{"active" if self.reference.active else "pending"}')
+        try:
+            self._ensure_schedules(new)
+        except Exception as exc:  # noqa: BLE001 - a failed LMI must not half-apply
+            return None, f'cannot build the gain schedule for mode {new.mode!r}: {exc}'
+        return new, ''
+
+    def check_settings(self, **changes) -> str:
+        """'' if :meth:`update_settings` would accept ``changes`` now, else the reason."""
+        return self._prepare(changes)[1]
+
+    def update_settings(self, **changes) -> str:
+        """Change live settings atomically: all of ``changes`` or none; '' or the reason.
+
+        A mode change is accepted only while holding (no active or pending trajectory)
+        and re-initialises the controller at the measured position (the mode changes
+        the loop's structure; the hold makes the switch bumpless).
+        """
+        new, reason = self._prepare(changes)
+        if reason:
+            return reason
+        mode_changed = new.mode != self.settings.mode
+        self.settings = new
+        self.watchdog.timeout = new.watchdog_periods * self.period
+        if mode_changed:   # robust_ff has its own observer (disturbance estimate)
+            self.controller = self._new_controller(self.design_ratio, new.mode)
+            if self.measured is not None:
+                self.controller.reset(self.measured)
+        self._apply_mode()
+        return ''
+
+    # --- commands ----------------------------------------------------------------------
+
+    def submit(self, points: TrajectoryPoints, start_ns: int = 0) -> str:
+        """Queue a trajectory (joints in configured order); '' or why it was rejected."""
+        reason = self.reference.submit(points, start_ns)
+        if reason:
+            self.counters['rejected_trajectories'] += 1
+        return reason
+
+    def reject(self) -> None:
+        """Count a trajectory the node rejected before it got here (parse/limit checks)."""
+        self.counters['rejected_trajectories'] += 1
+
+    def reset(self, now: float) -> tuple[bool, str]:
+        """The reset service: leave a fault and hold at the measured position.
+
+        Needs a well-formed encoder message within the watchdog timeout. The tick time
+        base restarts too, so a restarted plant (stamps from 0 again) is followed.
+        """
+        if self._received is None:
+            return False, 'no encoder message received yet'
+        seen, angle = self._received
+        reason = self.watchdog.reset(now, seen)
+        if reason:
+            return False, reason
+        self.measured = angle.copy()
+        self.controller.reset(self.measured)
+        self.controller.fault[:] = False
+        hold = self.measured / self.r
+        self.reference.reset(hold)
+        self.reference.last_tick_ns = None
+        self.last_stamp_ns = None
+        self._last = None
+        return True, f'holding at {np.round(hold, 6).tolist()} rad'
+
+    def check_watchdog(self, now: float) -> bool:
+        """Periodic staleness check; True when the watchdog just tripped."""
+        return self.watchdog.check(now)
+
+    @property
+    def faulted(self) -> bool:
+        return self.watchdog.state == Watchdog.FAULT
+
+    def zero_output(self, stamp_ns: int) -> TickOutput:
+        """The fault answer: zero torque, the state table with the last estimates."""
+        state = self._state(np.zeros(self.n), None)
+        return TickOutput(int(stamp_ns), np.zeros(self.n), state)
+
+    # --- the tick ---------------------------------------------------------------------
+
+    def _state(self, torque: np.ndarray, ref: ReferenceSample | None) -> np.ndarray:
+        c = self.controller
+        if ref is None:
+            hold = self.reference.hold_position
+            position = hold if hold is not None else c.link_angle
+            velocity = np.zeros(self.n)
+        else:
+            position, velocity = ref.position, ref.velocity
+        return np.column_stack([position, velocity, c.theta_f, c.link_angle, c.link_velocity,
+                                c.s, torque])
+
+    def on_encoder(self, stamp_ns: int, motor_angle, now: float) -> tuple[TickOutput | None, str]:
+        """One control step for the encoder sample ``motor_angle`` (N,) stamped ``stamp_ns``.
+
+        Returns ``(output, '')``, or ``(None, reason)`` for a dropped message (non-finite or
+        wrong shape, or older than the last tick). A repeated stamp returns the previous
+        answer (lockstep resend) without stepping. In the fault state the answer is zero
+        torque. The torque is never NaN and never beyond the limit.
+        """
+        stamp_ns = int(stamp_ns)
+        angle = np.asarray(motor_angle, dtype=float)
+        if angle.shape != (self.n,) or not np.all(np.isfinite(angle)):
+            self.counters['dropped'] += 1
+            return None, f'encoder sample must be {self.n} finite angles, got {angle!r}'
+        self._received = (float(now), angle.copy())
+        last = self.last_stamp_ns
+        if last is not None and stamp_ns < last:
+            self.counters['stale'] += 1
+            return None, f'encoder stamp {stamp_ns} ns is older than the last tick {last} ns'
+        self.watchdog.feed(now)
+        if last is not None and stamp_ns == last and self._last is not None:
+            self.counters['repeated'] += 1
+            return dataclasses.replace(self._last, repeated=True), ''
+        if self.measured is None:          # first tick: start at rest, hold here
+            self.controller.reset(angle)
+            self.reference.reset(angle / self.r, keep_pending=True)
+        self.measured = angle.copy()
+        self.last_stamp_ns = stamp_ns
+        self.counters['ticks'] += 1
+        if self.faulted:
+            out = self.zero_output(stamp_ns)
+        else:
+            ref = self.reference.sample(stamp_ns)
+            raw = self.controller.step(angle, ref.position, ref.velocity, ref.acceleration,
+                                       ref.jerk)
+            torque, bad = sanitise_torque(raw, self.limit)
+            if bad.any() or self.controller.fault.any():
+                joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]
+                self.watchdog.trip(f'non-finite controller output for joints {joints}')
+                torque = np.zeros(self.n)
+            out = TickOutput(stamp_ns, torque, self._state(torque, ref))
+        self._last = out
+        return out, ''

@@ -1,0 +1,260 @@
+"""Controller node: one control step for all joints per encoder message.
+
+Topics (fj_msgs_py.topics; QoS fj_msgs_py.qos): in MOTOR_ENCODERS (control stream),
+JOINT_TRAJECTORY (trajectory), ROBUST_GAINS (latched); out TORQUE_COMMAND (control
+stream, stamped with the encoder stamp it answers), CONTROLLER_STATE (state),
+/diagnostics. Service ``~/reset`` (std_srvs/Trigger) leaves a fault and holds.
+
+All logic is in ``fj_control.core.servo.Servo``; this file converts messages to arrays
+and back. The watchdog timer runs on a steady clock (see the servo module: in lockstep
+``/clock`` stops with the plant, so a sim-time timer would never fire).
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from fj_control.core.servo import MODES, GainUpdate, Servo, ServoSettings, Watchdog
+from fj_control.core.trajectory import TrajectoryPoints
+from fj_control.nodes import (LIVE_RANGES, declare_robot, descriptor,
+                              spin_until_stopped, steady_seconds, stop_on_signals)
+from fj_msgs_py import qos, topics
+from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_state,
+                                fill_labelled, joint_state_to_arrays, make_diagnostic,
+                                make_diagnostic_array, make_joint_state, msg_to_gains,
+                                stamp_to_ns)
+from fj_msgs_py.validate import parse_trajectory, validate_gains, validate_joint_state
+
+DIAGNOSTIC_NAME = 'fj_control: controller'
+_SETTINGS = {'mode': 'mode', 'controller.slope': 'slope', 'controller.ff_slope': 'ff_slope',
+             'robust_gain_override': 'robust_gain_override',
+             'redesign_threshold': 'redesign_threshold', 'watchdog_periods': 'watchdog_periods'}
+
+
+class ControllerNode(Node):
+    """Observer + state feedback + input modification for the configured joints."""
+
+    def __init__(self, **kwargs):
+        super().__init__('controller', **kwargs)
+        self.robot = declare_robot(self, live=LIVE_RANGES)
+        n = len(self.robot.joints)
+        mode = self.declare_parameter('mode', 'robust', descriptor(
+            'conventional | modified | robust | robust_ff; changeable only while holding',
+            constraints=f'one of {list(MODES)}')).value
+        override = self.declare_parameter(
+            'robust_gain_override', Parameter.Type.DOUBLE_ARRAY, descriptor(
+                'robust gain k in place of the scheduled one: unset or [] none, [k] every '
+                'joint, or one per joint (robust modes only)',
+                constraints='values >= 0; 0, 1 or N values')).value
+        threshold = self.declare_parameter('redesign_threshold', 0.02, descriptor(
+            'relative change of a joint inertia ratio that triggers an observer/feedback '
+            'redesign', low=0.0, high=0.99)).value
+        periods = self.declare_parameter('watchdog_periods', 50, descriptor(
+            'encoder silence (steady time, in control periods) before the zero-torque fault',
+            low=1, high=1_000_000, integer=True)).value
+        diag_period = self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            '/diagnostics publishing period [s] (steady time)', read_only=True,
+            low=0.01, high=60.0)).value
+        settings = ServoSettings.from_controller(
+            self.robot.controller, mode=mode, robust_gain_override=tuple(override or ()),
+            redesign_threshold=threshold, watchdog_periods=periods)
+        self.servo = Servo(self.robot, settings)
+
+        names = self.robot.names
+        self._names = NameIndex(names)
+        self._limits = np.array([j.position_limits for j in self.robot.joints])
+        self._torque_msg = make_joint_state(names, 0, effort=np.zeros(n))
+        self._state_msg = controller_state_to_msg(names, np.zeros((n, 7)))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.last_rejection = ''
+
+        self._torque_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND,
+                                                 qos.CONTROL_STREAM)
+        self._state_pub = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATE,
+                                                qos.STATE)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                               qos.DIAGNOSTICS)
+        self.create_subscription(JointState, topics.MOTOR_ENCODERS, self._on_encoders,
+                                 qos.CONTROL_STREAM)
+        self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
+                                 qos.TRAJECTORY)
+        self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
+                                 qos.LATCHED)
+        self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
+        self._watchdog_timer = None
+        self._start_watchdog_timer()
+        self.create_timer(diag_period, self.publish_diagnostics, clock=self._steady)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.get_logger().info(
+            f'controller up: {n} joints, mode {mode}, period {self.servo.period * 1e3:g} ms, '
+            f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time')
+
+    # --- helpers ----------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return steady_seconds(self._steady)
+
+    def _start_watchdog_timer(self) -> None:
+        if self._watchdog_timer is not None:
+            self.destroy_timer(self._watchdog_timer)
+        interval = max(1e-3, 0.25 * self.servo.watchdog.timeout)
+        self._watchdog_timer = self.create_timer(interval, self._check_watchdog,
+                                                 clock=self._steady)
+
+    def _publish_torque(self, stamp, torque) -> None:
+        fill_joint_state(self._torque_msg, stamp, effort=torque)
+        self._torque_pub.publish(self._torque_msg)
+
+    # --- callbacks --------------------------------------------------------------------
+
+    def _on_encoders(self, msg: JointState) -> None:
+        reason = validate_joint_state(msg, self._names, need=('position',))
+        if reason:
+            self.servo.counters['dropped'] += 1
+            self.get_logger().warning(f'encoder message dropped: {reason}',
+                                      throttle_duration_sec=1.0)
+            return
+        position, _, _ = joint_state_to_arrays(msg, self._names)
+        out, reason = self.servo.on_encoder(stamp_to_ns(msg.header.stamp), position, self._now())
+        if out is None:
+            self.get_logger().warning(f'encoder message dropped: {reason}',
+                                      throttle_duration_sec=1.0)
+            return
+        self._publish_torque(msg.header.stamp, out.torque)
+        if not out.repeated:
+            self._state_pub.publish(fill_labelled(self._state_msg, out.state))
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        parsed, reason = parse_trajectory(msg, self._names, self._limits)
+        if not reason:
+            points = TrajectoryPoints(parsed.times, parsed.positions, parsed.velocities,
+                                      parsed.accelerations)
+            reason = self.servo.submit(points, parsed.start_time_ns)
+        else:
+            self.servo.reject()
+        if reason:
+            self.last_rejection = reason
+            self.get_logger().warning(f'trajectory rejected: {reason}')
+            return
+        self.get_logger().info(
+            f'trajectory accepted: {len(parsed.times)} points over {parsed.duration:.3f} s, '
+            f'start {"now" if parsed.start_time_ns == 0 else parsed.start_time_ns * 1e-9}')
+
+    def _on_gains(self, msg: Float64MultiArray) -> None:
+        reason = validate_gains(msg, self._names)
+        if not reason:
+            joints, fields, values = msg_to_gains(msg)
+            rows = [joints.index(name) for name in self.robot.names]
+            column = {field: i for i, field in enumerate(fields)}
+            table = values[rows]
+            update = GainUpdate(
+                table[:, column['inertia_ratio']], table[:, column['robust_gain_k']],
+                table[:, column['robust_gain_k_ff']] if 'robust_gain_k_ff' in column else None)
+            reason = self.servo.set_gains(update)
+        if reason:
+            self.get_logger().warning(f'gains rejected: {reason}')
+            return
+        self.get_logger().info(
+            f'gains from the gain server: ratios {np.round(update.inertia_ratio, 4).tolist()} '
+            f'(k source {self.servo.gain_source})', throttle_duration_sec=1.0)
+
+    @staticmethod
+    def _changes(params: list[Parameter]) -> dict:
+        changes = {}
+        for p in params:
+            if p.name in _SETTINGS:
+                value = p.value
+                if p.name == 'robust_gain_override':
+                    value = tuple(value or ())
+                changes[_SETTINGS[p.name]] = value
+        return changes
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate the whole set (all or nothing); applied in ``_after_set_parameters``."""
+        changes = self._changes(params)
+        reason = self.servo.check_settings(**changes) if changes else ''
+        if reason:
+            self.get_logger().warning(f'parameter change rejected: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        changes = self._changes(params)
+        if not changes:
+            return
+        reason = self.servo.update_settings(**changes)   # validated just before
+        if reason:
+            self.get_logger().error(f'parameter change failed after validation: {reason}')
+            return
+        if 'watchdog_periods' in changes:
+            self._start_watchdog_timer()
+        self.get_logger().info(f'parameters applied: {changes}')
+
+    def _check_watchdog(self) -> None:
+        if self.servo.check_watchdog(self._now()):
+            self.get_logger().error(f'watchdog: {self.servo.watchdog.reason}; zero torque until '
+                                    f'~/reset')
+            self._publish_torque(self.get_clock().now().to_msg(), np.zeros(self.servo.n))
+            self.publish_diagnostics()
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        ok, message = self.servo.reset(self._now())
+        response.success, response.message = ok, message
+        if ok:
+            self.get_logger().info(f'reset: {message}')
+        else:
+            self.get_logger().warning(f'reset refused: {message}')
+        self.publish_diagnostics()
+        return response
+
+    def publish_diagnostics(self) -> None:
+        """Publish the servo's status on /diagnostics (also from the 1 s timer)."""
+        s = self.servo
+        state = s.watchdog.state
+        if state == Watchdog.FAULT:
+            level, message = DiagnosticStatus.ERROR, s.watchdog.reason
+        elif state == Watchdog.WAITING:
+            level, message = DiagnosticStatus.WARN, 'waiting for encoder messages'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        trajectory = 'active' if s.reference.active else 'pending' if s.reference.pending \
+            else 'holding'
+        values = {'state': state, 'mode': s.settings.mode, 'gain_source': s.gain_source,
+                  'trajectory': trajectory, 'watchdog_trips': s.watchdog.trips,
+                  'last_rejection': self.last_rejection, **s.counters}
+        status = make_diagnostic(DIAGNOSTIC_NAME, level, message, values,
+                                 hardware_id=self.get_fully_qualified_name())
+        self._diag_pub.publish(make_diagnostic_array(self.get_clock().now().to_msg(), [status]))
+
+
+def main(args=None):
+    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = ControllerNode()
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    try:
+        spin_until_stopped(stop, node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,154 @@
+"""Gain-server node: the robust-gain schedule per joint, published latched at the current load.
+
+Builds ``ScheduleSet.build(robot)`` (one LMI grid per distinct joint, for ``robust`` and
+``robust_ff``), or loads it from ``cache_file`` (JSON, ``ScheduleSet.to_dict``) when the
+cached schedules match the configured design; stale or missing entries are rebuilt and
+the file rewritten. ``~/rebuild_schedule`` (std_srvs/Trigger) rebuilds from scratch.
+
+The load inertia of each joint follows LOAD_INERTIA (link-side J_L [kg m^2], latched;
+a message may name some of the joints) or the ``inertia_ratio`` parameter ([] = 1,
+[x] = every joint, or one per joint), whichever changed last. On every change it
+publishes ROBUST_GAINS (latched) with fields ``servo.GAIN_TABLE_FIELDS``: the contract's
+``inertia_ratio, robust_gain_k, robust_P`` and ``robust_gain_k_ff, robust_P_ff`` for
+``robust_ff``.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from fj_control.core.servo import (GAIN_TABLE_FIELDS, ScheduleSet, inertia_to_ratio, per_joint,
+                                   validate_per_joint)
+from fj_control.nodes import (declare_robot, descriptor, spin_until_stopped,
+                              stop_on_signals)
+from fj_msgs_py import qos, topics
+from fj_msgs_py.convert import ContractError, gains_to_msg, msg_to_load_inertia
+
+
+class GainServerNode(Node):
+    """Robust gains k(inertia ratio) per joint, latched on ROBUST_GAINS."""
+
+    def __init__(self, **kwargs):
+        super().__init__('gain_server', **kwargs)
+        self.robot = declare_robot(self)
+        n = len(self.robot.joints)
+        ratio = self.declare_parameter('inertia_ratio', Parameter.Type.DOUBLE_ARRAY, descriptor(
+            'load inertia ratio per joint when no LOAD_INERTIA message says otherwise '
+            '([] = 1, [x] = every joint)', constraints='values > 0')).value or ()
+        reason = validate_per_joint(ratio, n, 'inertia_ratio', low=0.0, low_inclusive=False)
+        if reason:
+            raise ValueError(reason)
+        self.ratio = per_joint(ratio, n, 1.0, 'inertia_ratio')
+        cache = self.declare_parameter('cache_file', '', descriptor(
+            'JSON cache of the schedules ("" = none); rebuilt when stale', read_only=True)).value
+        self.cache_file = Path(cache) if cache else None
+        self.schedules = self._load_or_build(force=False)
+        self._pub = self.create_publisher(Float64MultiArray, topics.ROBUST_GAINS, qos.LATCHED)
+        self.create_subscription(Float64MultiArray, topics.LOAD_INERTIA, self._on_load_inertia,
+                                 qos.LATCHED)
+        self.create_service(Trigger, topics.REBUILD_SCHEDULE_SERVICE, self._on_rebuild)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.publish_gains()
+        self.get_logger().info(f'gain server up: {n} joints')
+
+    def _load_or_build(self, force: bool) -> ScheduleSet:
+        cached = None
+        if self.cache_file is not None and self.cache_file.is_file() and not force:
+            try:
+                cached = ScheduleSet.from_dict(json.loads(self.cache_file.read_text()))
+            except (OSError, ValueError) as exc:
+                self.get_logger().warning(f'ignoring cache {self.cache_file}: {exc}')
+        start = time.perf_counter()
+        schedules = ScheduleSet.build(self.robot, cached)
+        fresh = cached is None or not cached.matches(self.robot)
+        if fresh:
+            self.get_logger().info(f'schedules built in {time.perf_counter() - start:.2f} s')
+        if fresh and self.cache_file is not None:
+            try:
+                self.cache_file.parent.mkdir(parents=True, exist_ok=True)
+                self.cache_file.write_text(json.dumps(schedules.to_dict(), indent=1))
+            except OSError as exc:
+                self.get_logger().warning(f'cannot write cache {self.cache_file}: {exc}')
+        return schedules
+
+    def gain_table(self) -> np.ndarray:
+        """The table now in force, (N, 5), columns ``GAIN_TABLE_FIELDS``."""
+        return self.schedules.table(self.robot.names, self.ratio)
+
+    def publish_gains(self) -> None:
+        self._pub.publish(gains_to_msg(self.robot.names, GAIN_TABLE_FIELDS, self.gain_table()))
+
+    def _on_load_inertia(self, msg: Float64MultiArray) -> None:
+        try:
+            names, inertia = msg_to_load_inertia(msg)
+        except ContractError as exc:
+            self.get_logger().warning(f'load inertia rejected: {exc}')
+            return
+        unknown = [name for name in names if name not in self.robot.names]
+        if unknown:
+            self.get_logger().warning(f'load inertia rejected: unknown joints {unknown}')
+            return
+        index = [self.robot.names.index(name) for name in names]
+        joints = [self.robot.joints[i] for i in index]
+        ratio = self.ratio.copy()
+        ratio[index] = inertia_to_ratio(joints, inertia)
+        if not np.array_equal(ratio, self.ratio):
+            self.ratio = ratio
+            self.publish_gains()
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == 'inertia_ratio':
+                value = p.value or ()
+                n = len(self.robot.joints)
+                reason = validate_per_joint(value, n, 'inertia_ratio', low=0.0,
+                                            low_inclusive=False)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+                self.ratio = per_joint(value, n, 1.0, 'inertia_ratio')
+                self.publish_gains()
+        return SetParametersResult(successful=True)
+
+    def _on_rebuild(self, request: Trigger.Request, response: Trigger.Response):
+        start = time.perf_counter()
+        try:
+            self.schedules = self._load_or_build(force=True)
+        except Exception as exc:  # noqa: BLE001 - report, keep the old schedule
+            response.success, response.message = False, f'rebuild failed: {exc}'
+            return response
+        self.publish_gains()
+        response.success = True
+        response.message = f'schedule rebuilt in {time.perf_counter() - start:.2f} s'
+        return response
+
+
+def main(args=None):
+    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = GainServerNode()
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    try:
+        spin_until_stopped(stop, node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

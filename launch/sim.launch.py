@@ -1,0 +1,42 @@
+"""Simulated fj_control system on a robot PC: gain server, controller and plant simulator.
+
+    ros2 launch fj_control sim.launch.py [sim_mode:=lockstep|realtime] [mode:=robust]
+
+Every node reads config/robot.yaml (the robot), then its own file (controller.yaml for
+the controller and gain server, plant.yaml for the plant). In lockstep the plant
+publishes /clock and the other nodes use sim time. ``fj-sim run`` brings up the same
+three nodes in one process where ``ros2 launch`` is not available.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+PACKAGE = 'fj_control'
+
+
+def generate_launch_description():
+    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
+    robot = os.path.join(config, 'robot.yaml')
+    controller = os.path.join(config, 'controller.yaml')
+    plant = os.path.join(config, 'plant.yaml')
+    sim_mode = LaunchConfiguration('sim_mode')
+    use_sim_time = PythonExpression(["'", sim_mode, "' == 'lockstep'"])
+    return LaunchDescription([
+        DeclareLaunchArgument('sim_mode', default_value='lockstep',
+                              choices=['lockstep', 'realtime'],
+                              description='plant: lockstep (publishes /clock) or realtime'),
+        DeclareLaunchArgument('mode', default_value='robust',
+                              choices=['conventional', 'modified', 'robust', 'robust_ff'],
+                              description='controller mode'),
+        Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
+             output='screen', parameters=[robot, controller]),
+        Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
+             parameters=[robot, controller, {'use_sim_time': use_sim_time,
+                                             'mode': LaunchConfiguration('mode')}]),
+        Node(package=PACKAGE, executable='plant_node', name='plant', output='screen',
+             parameters=[robot, plant, {'sim_mode': sim_mode}]),
+    ])
