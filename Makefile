@@ -22,8 +22,12 @@ $(STAMP): requirements.txt setup.py
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# The main job: the sec. 4.1 step through the ROS nodes (lockstep), then the offline grid
+# with the peer methods and figures, and the sec. 4.2 path on the coupled six-axis plant.
 demo: $(STAMP)
+	$(BIN)/fj-sim joint-step --out $(OUT)
 	$(BIN)/fj-experiment joint-step --out $(OUT)
+	$(BIN)/fj-experiment path --out $(OUT)/path
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test

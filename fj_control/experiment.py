@@ -25,6 +25,7 @@ import numpy as np
 from .core import peers
 from .core.closed_loop import closed_loop_matrix, damping_ratios
 from .core.joint_controller import JointController, design_joint
+from .core.methods import SETUPS, MethodSetup  # noqa: F401  (re-exported for callers)
 from .core.metrics import step_metrics
 from .core.params import ControllerParams, JointParams, RobotConfig, load_robot
 from .core.reference import Reference, jerk_limited
@@ -52,32 +53,6 @@ class Case:
     inertia_error: float
     stiffness_error: float
     method: str
-
-
-@dataclass(frozen=True)
-class MethodSetup:
-    """How a method maps onto the batched controller's per-joint numbers."""
-
-    modification: float
-    feedforward: float        # 1: robust_ff's tracking form and design (ControllerParams.tracking)
-    gain: str                 # 'none', 'exact', 'scheduled', 'scheduled_ff'
-
-    @property
-    def slope_field(self) -> str:
-        """The ControllerParams field holding this method's lambda."""
-        return 'ff_slope' if self.feedforward else 'slope'
-
-
-SETUPS = {
-    'conventional': MethodSetup(0.0, 0.0, 'none'),
-    'modified': MethodSetup(1.0, 0.0, 'none'),
-    'robust': MethodSetup(1.0, 0.0, 'exact'),
-    'robust_scheduled': MethodSetup(1.0, 0.0, 'scheduled'),
-    'robust_ff': MethodSetup(1.0, 1.0, 'scheduled_ff'),
-    # peers in front of / instead of the conventional loop (fj_control/core/peers.py)
-    'shaper_zv': MethodSetup(0.0, 0.0, 'none'),
-    'shaper_zvd': MethodSetup(0.0, 0.0, 'none'),
-}
 
 
 class GainBook:

@@ -23,7 +23,7 @@ active motion continue until then; a stamp before the current tick is rejected; 
 a trajectory the reference holds still.
 
 Modes map onto the batched controller exactly as the offline experiment's methods do
-(``fj_control.experiment.SETUPS``): ``robust`` is the experiment's ``robust_scheduled``
+(``fj_control.core.methods.SETUPS``): ``robust`` is the experiment's ``robust_scheduled``
 (k from the gain server's schedule, or the controller's own schedule until gains arrive)
 and becomes the experiment's ``robust`` when ``robust_gain_override`` gives the exact
 LMI gains. ``robust_ff`` needs the reference jerk, which a JointTrajectory does not carry:
@@ -57,7 +57,7 @@ from fj_control.core.params import ControllerParams, JointParams, RobotConfig
 from fj_control.core.schedule import GainSchedule
 from fj_control.core.trajectory import (TrajectoryError, TrajectoryPoints, TrajectorySampler,
                                         validate_points)
-from fj_control.experiment import SETUPS, MethodSetup
+from fj_control.core.methods import SETUPS, MethodSetup
 
 NS_PER_S = 1_000_000_000
 

@@ -1,0 +1,35 @@
+"""Control methods as per-joint numbers of the batched controller (shared by experiments and nodes).
+
+``modification`` 0/1 selects ``th_mr = r th_d`` or the modified ``th_f``; ``feedforward`` 1
+selects robust_ff's tracking form and design (``ControllerParams.tracking``); ``gain`` says
+where the robust gain k comes from: none (0), the exact LMI at the pose, or a schedule.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class MethodSetup:
+    """How a method maps onto the batched controller's per-joint numbers."""
+
+    modification: float
+    feedforward: float        # 1: robust_ff's tracking form and design (ControllerParams.tracking)
+    gain: str                 # 'none', 'exact', 'scheduled', 'scheduled_ff'
+
+    @property
+    def slope_field(self) -> str:
+        """The ControllerParams field holding this method's lambda."""
+        return 'ff_slope' if self.feedforward else 'slope'
+
+
+SETUPS = {
+    'conventional': MethodSetup(0.0, 0.0, 'none'),
+    'modified': MethodSetup(1.0, 0.0, 'none'),
+    'robust': MethodSetup(1.0, 0.0, 'exact'),
+    'robust_scheduled': MethodSetup(1.0, 0.0, 'scheduled'),
+    'robust_ff': MethodSetup(1.0, 1.0, 'scheduled_ff'),
+    # peers in front of / instead of the conventional loop (fj_control/core/peers.py)
+    'shaper_zv': MethodSetup(0.0, 0.0, 'none'),
+    'shaper_zvd': MethodSetup(0.0, 0.0, 'none'),
+}
