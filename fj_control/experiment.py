@@ -266,6 +266,14 @@ def markdown_table(rows: list[dict], methods=TABLE_METHODS) -> str:
     return '\n'.join(lines)
 
 
+def _median_min(values: np.ndarray) -> str:
+    """'median % (min %)' over the finite values; 'n/a' when none is (never reached/settled)."""
+    finite = values[np.isfinite(values)]
+    if not finite.size:
+        return 'n/a'
+    return f'{np.median(finite):.0f} % ({finite.min():.0f} %)'
+
+
 def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
     """Per method over the grid: median/worst reductions, worst torque, residual, overshoot, damping."""
     conv = {(r['inertia_ratio'], r['inertia_error'], r['stiffness_error']): r
@@ -282,9 +290,8 @@ def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
         resid = np.nanmax([r['residual_deg'] for r in rs]) if any(
             math.isfinite(r['residual_deg']) for r in rs) else math.nan
         lines.append('| ' + ' | '.join([
-            m,
-            f'{np.nanmedian(dred):.0f} % ({np.nanmin(dred):.0f} %)' if m != 'conventional' else '-',
-            f'{np.nanmedian(sred):.0f} % ({np.nanmin(sred):.0f} %)' if m != 'conventional' else '-',
+            m, _median_min(dred) if m != 'conventional' else '-',
+            _median_min(sred) if m != 'conventional' else '-',
             f'{settle:.0f}', f"{max(r['peak_torque_nm'] for r in rs):.1f} (limit {joint.torque_limit:g})",
             f'{resid:.4f}', f"{max(r['overshoot_deg'] for r in rs):.3f}",
             f"{min(r['zeta_min'] for r in rs):.2f}"]) + ' |')
