@@ -19,25 +19,40 @@ followed by the tool point (payload centre) with the flange pointing down. Pipel
    two causal moving averages of ``s(t)`` (25 ms and 10 ms; the jerk is then at most about
    (peak s'') / 10 ms), and finally stretched uniformly in time if the filtered motion
    exceeds a limit anywhere (so the limits hold exactly on the sampled reference).
-4. **Control**: each method decentralised per axis (``JointController``, one batch of six
-   joints), designed at the model's load inertia at the start pose,
-   ``joint.at_inertia(M_ii(q_0) / joint.link_inertia)`` -- the configured nominal
-   ``link_inertia`` is not the model's ``M_ii`` for every axis (axis 2: 1500 vs 755 at pose
-   iii, axis 5: 15 vs 34), and the plant is the model. Gains: as in the sec. 4.1
-   experiment (``SETUPS``/``GainBook``), at that ratio. The design is not rescheduled along
-   the path: the robust gain k is inertia-independent (see ``schedule``) and the observer
-   and state feedback would need a redesign; the inertia the path visits is reported
-   (axes 1, 2, 4 reach 1.4-1.6 x the design at the far side). The coupling the
-   decentralised design ignores (off-diagonal ``M_ij`` up to ``M_35 = 90`` against
-   ``M_55 = 34``) costs damping: :func:`coupled_loop_damping` reports the least-damped mode
-   of the linearised coupled loop (conventional: 0.17 at 35 Hz, against the 0.70 placed).
+4. **Control**: each method decentralised per axis (one batch of six joints), designed at
+   the model's load inertia at the start pose, ``joint.at_inertia(M_ii(q_0) / link_inertia)``
+   -- the configured nominal ``link_inertia`` is not the model's ``M_ii`` for every axis
+   (axis 2: 1500 vs 755 at pose iii, axis 5: 15 vs 34), and the plant is the model. Methods
+   (:data:`PATH_METHODS`): the paper's four and ``robust_ff`` (``JointController``, gains as
+   in the sec. 4.1 experiment, ``SETUPS``/``GainBook``, at that ratio); the peers
+   (``core.peers``): ``ppi_ff``, the P-PI cascade with rigid-body feedforward tuned per axis
+   at its ratio, and ``shaper_zv`` / ``shaper_zvd``, the conventional loop fed each axis's
+   joint reference shaped on the dominant mode of that axis's loop (:func:`shape_path`;
+   the axes get different delays, so the command itself leaves the path); and the
+   pose-scheduled variants below. The coupling the decentralised design ignores
+   (off-diagonal ``M_ij`` up to ``M_35 = 90`` against ``M_55 = 34``) costs damping:
+   :func:`coupled_loop_damping` reports the least-damped mode of the linearised coupled
+   loop (conventional: 0.17 at 35 Hz, against the 0.70 placed).
+   **Scheduling by the pose** (axes 1, 2, 4 reach 1.4-1.6 x their start inertia at the far
+   side): with ``pose_gain`` (default) robust_scheduled and robust_ff look up their robust
+   gain k at ``M_ii(q_d(t))`` every tick (:class:`PoseSchedule`) -- which changes nothing
+   (< 0.001 mm), since this model's k is inertia-independent (``P ~ J_L``, see
+   ``schedule``). ``conventional_posesched`` and ``robust_ff_posesched`` in addition switch
+   observer and feedback every 20 ms to the nearest of 12 designs per axis built up front
+   over the inertia the path visits (:class:`DesignGrid`; one design costs ~16 ms, too
+   much to redesign online every tick), carrying the state over (for the conventional
+   form, whose integrator holds the whole command, with a bumpless integrator re-set).
 5. **Gravity** (:func:`simulate_path`): ``g(q_d)/r`` on axes 2 and 3 (the model's gravity
    at the reference pose through the gear), by default added at the drive with the link
    reference shifted by the spring twist ``g(q_d)/K`` (deflection compensation), so that
-   the observers, which know no gravity, see their own model; ``gravity='offset'`` passes
-   it as the controller's ``torque_offset`` instead. The plant starts in static equilibrium.
+   the observers, which know no gravity, see their own model; the same for every method
+   (the shapers: at the shaped pose). ``gravity='offset'`` passes it as the controller's
+   ``torque_offset`` instead, which differs only by the missing deflection compensation
+   (the controller feeds its observer the torque net of the offset). The plant starts in
+   static equilibrium.
 6. **Metric**: the distance of the tool point at the *true* link angles (forward
-   kinematics) to the nearest point of the reference path, max and RMS [mm] over the run.
+   kinematics) to the nearest point of the *reference* path, max and RMS [mm] over the
+   method's record (motion and 0.3 s hold; the shapers' motion is longer by their delay).
 """
 from __future__ import annotations
 
@@ -49,19 +64,22 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
 
-from .core.joint_controller import JointController, design_joint
+from .core import peers
+from .core.joint_controller import JointController, JointDesign, design_joint
 from .core.params import JointParams, RobotConfig, load_robot
 from .core.robot_model import POSES, RobotModel
-from .experiment import SETUPS, GainBook
+from .core.schedule import GainSchedule
+from .experiment import SETUPS, GainBook, MethodSetup
 from fj_plant_sim.coupled_plant import GRAVITY_AXES, CoupledRobotPlant
 
-PATH_METHODS = ('conventional', 'robust', 'robust_ff')
+PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff', 'ppi_ff',
+                'shaper_zv', 'shaper_zvd', 'conventional_posesched', 'robust_ff_posesched')
 CSV_COLUMNS = ('method', 'max_path_error_mm', 'rms_path_error_mm', 'duration_s')
 CENTRE = (2.1, 0.0, 0.5)      # m: rectangle centre; far corners at 2.38 m of 2.63 m reach
 SIZE = (0.5, 0.8)             # m: extent along x (radial) and y (across)
@@ -178,9 +196,11 @@ class RoundedRectangle:
 class PathDistance:
     """Distance of points to the nearest point of a path, from a dense polyline of it.
 
-    The polyline has vertices every ``spacing`` of arc length; a query takes the nearest
-    vertex (k-d tree) and the distance to the two segments next to it. With 0.2 mm
-    spacing the polyline departs from the curve by ``spacing^2 kappa / 8`` < 0.1 um.
+    The polyline has vertices every ``spacing`` of arc length; a query takes the two
+    nearest vertices (k-d tree) and the distance to the segments next to each (two, not
+    one: on a closed path the first and last vertex coincide, and the nearest may be
+    either). With 0.2 mm spacing the polyline departs from the curve by
+    ``spacing^2 kappa / 8`` < 0.1 um.
     """
 
     def __init__(self, path: RoundedRectangle, spacing: float = 2e-4):
@@ -191,10 +211,11 @@ class PathDistance:
     def __call__(self, points) -> np.ndarray:
         """Distances (n,) [m] of ``points`` (n, 3) to the path."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
-        _, nearest = self._tree.query(points)
+        _, nearest = self._tree.query(points, k=2)
         last = len(self.vertices) - 1
         best = np.full(len(points), np.inf)
-        for a, b in ((nearest - 1, nearest), (nearest, nearest + 1)):
+        pairs = [(v - 1, v) for v in nearest.T] + [(v, v + 1) for v in nearest.T]
+        for a, b in pairs:
             a, b = np.clip(a, 0, last), np.clip(b, 0, last)
             pa, pb = self.vertices[a], self.vertices[b]
             seg = pb - pa
@@ -298,12 +319,26 @@ def _moving_average(y: np.ndarray, count: int) -> np.ndarray:
     return (c[count:-1] - c[:-count - 1]) / count
 
 
+class PathSample(NamedTuple):
+    """The path reference at given times: path parameter ``s``, ``s'``, ``s''`` (n,) and the
+    joint reference with its first three derivatives (n, 6)."""
+
+    s: np.ndarray
+    sd: np.ndarray
+    sdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    qddd: np.ndarray
+
+
 @dataclass(frozen=True, eq=False)
 class PathTrajectory:
     """The joint reference of the path, sampled at the control period.
 
     ``t`` (n,), path parameter ``s`` and its derivatives (n,), joint reference ``q``,
     ``qd``, ``qdd``, ``qddd`` (n, 6); ``duration`` the end of the motion (the rest is hold).
+    ``evaluator`` (if set) gives the same reference at any times (:meth:`sample`).
     """
 
     t: np.ndarray
@@ -316,6 +351,27 @@ class PathTrajectory:
     qddd: np.ndarray
     duration: float
     stretch: float           # uniform time stretch applied after filtering (1 = none)
+    evaluator: Callable[[np.ndarray], PathSample] | None = field(default=None, repr=False)
+
+    @property
+    def period(self) -> float:
+        """Sample period [s]."""
+        return float(self.t[1] - self.t[0])
+
+    def sample(self, t) -> PathSample:
+        """The reference at times ``t`` (n,) [s], not necessarily on the grid: exact (the
+        same interpolation of the filtered ``s(t)`` and the same spline as the samples) with
+        an evaluator, else linear between samples. Before 0 and after ``duration`` at rest."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.evaluator is not None:
+            return self.evaluator(t)
+        out = [np.interp(t, self.t, y) for y in (self.s, self.sd, self.sdd)]
+        out += [np.column_stack([np.interp(t, self.t, y[:, i]) for i in range(y.shape[1])])
+                for y in (self.q, self.qd, self.qdd, self.qddd)]
+        rest = (t < 0.0) | (t >= self.duration)
+        for y in out[4:]:
+            y[rest] = 0.0
+        return PathSample(*out)
 
 
 def path_trajectory(model: RobotModel, joints: Sequence[JointParams], path: RoundedRectangle,
@@ -358,22 +414,37 @@ def path_trajectory(model: RobotModel, joints: Sequence[JointParams], path: Roun
                   math.sqrt(float(np.max(np.abs(qdd) / a_max))))
     stretch *= 1.0 + 1e-9
     duration = t_fine[-1] * stretch
+
+    def evaluate(when: np.ndarray) -> PathSample:
+        tf = np.minimum(when / stretch, t_fine[-1])
+        s_c = np.interp(tf, t_fine, s)
+        sd_c = np.interp(tf, t_fine, sd) / stretch
+        sdd_c = np.interp(tf, t_fine, sdd) / stretch ** 2
+        sddd_c = np.interp(tf, t_fine, sddd) / stretch ** 3
+        q, qd, qdd, qddd = joint_reference(s_c, sd_c, sdd_c, sddd_c)
+        # the reference has come to rest by the end of the filters: clean the hold
+        rest = (when < 0.0) | (when >= duration)
+        qd[rest] = qdd[rest] = qddd[rest] = 0.0
+        return PathSample(s_c, sd_c, sdd_c, q, qd, qdd, qddd)
+
     n = int(math.ceil((duration + hold) / period)) + 1
     t = np.arange(n) * period
-    tf = np.minimum(t / stretch, t_fine[-1])
-    s_c = np.interp(tf, t_fine, s)
-    sd_c = np.interp(tf, t_fine, sd) / stretch
-    sdd_c = np.interp(tf, t_fine, sdd) / stretch ** 2
-    sddd_c = np.interp(tf, t_fine, sddd) / stretch ** 3
-    q, qd, qdd, qddd = joint_reference(s_c, sd_c, sdd_c, sddd_c)
-    # the reference has come to rest by the end of the filters: clean the hold
-    done = t >= duration
-    qd[done] = qdd[done] = qddd[done] = 0.0
-    return PathTrajectory(t=t, s=s_c, sd=sd_c, sdd=sdd_c, q=q, qd=qd, qdd=qdd, qddd=qddd,
-                          duration=float(duration), stretch=float(stretch))
+    at = evaluate(t)
+    return PathTrajectory(t=t, s=at.s, sd=at.sd, sdd=at.sdd, q=at.q, qd=at.qd, qdd=at.qdd,
+                          qddd=at.qddd, duration=float(duration), stretch=float(stretch),
+                          evaluator=evaluate)
 
 
 # --- controllers and simulation --------------------------------------------------------------
+
+POSE_SCHEDULED = {'conventional_posesched': 'conventional', 'robust_ff_posesched': 'robust_ff'}
+POSE_GAIN_KINDS = ('scheduled', 'scheduled_ff')   # the gains pose_gain schedules by the pose
+REDESIGN_PERIOD = 0.02        # s: how often the *_posesched methods pick the nearest design
+GRID_POINTS = 12              # designs per axis over the inertia the path visits
+DESIGN_ARRAYS = ('phi', 'gamma', 'obs_gain', 'k', 'r', 'stiffness', 'inertia', 'damping',
+                 'limit', 'motor_inertia', 'motor_damping', 'spring_damping', 'disturbance',
+                 'slope')         # the per-joint numbers of JointController that a design sets
+
 
 def design_ratios(model: RobotModel, joints: Sequence[JointParams], q) -> np.ndarray:
     """``M_ii(q) / link_inertia`` per axis: the ``at_inertia`` ratio that puts the design on
@@ -381,19 +452,218 @@ def design_ratios(model: RobotModel, joints: Sequence[JointParams], q) -> np.nda
     return model.load_inertia(q) / np.array([j.link_inertia for j in joints])
 
 
-def build_path_controller(method: str, joints: Sequence[JointParams], robot: RobotConfig,
-                          ratios, books: Sequence[GainBook]) -> JointController:
-    """One decentralised controller for all axes with ``method``, each axis designed at its
-    ratio (as ``experiment.build_controller``: robust_ff uses ``ControllerParams.tracking``)."""
-    setup = SETUPS[method]
+def pose_ratios(model: RobotModel, joints: Sequence[JointParams], q) -> np.ndarray:
+    """:func:`design_ratios` at every row of ``q`` (n, 6): the inertia ratios along a path."""
+    return np.array([design_ratios(model, joints, row) for row in np.atleast_2d(q)])
+
+
+def method_setup(method: str) -> MethodSetup:
+    """The ``experiment.SETUPS`` entry a path method runs with (``*_posesched``: their base
+    method's; the shapers: the conventional loop's). ``ppi_ff`` has none."""
+    name = POSE_SCHEDULED.get(method, method)
+    if name not in SETUPS:
+        raise ValueError(f'unknown path method {method!r}; choose from {PATH_METHODS}')
+    return SETUPS[name]
+
+
+def method_design(method: str, joint: JointParams, robot: RobotConfig, ratio: float) -> JointDesign:
+    """Observer and feedback of ``method`` for ``joint`` at inertia ``ratio`` (robust_ff and
+    its variant: ``ControllerParams.tracking`` with the disturbance observer)."""
+    setup = method_setup(method)
     design = robot.controller.tracking() if setup.feedforward else robot.controller
-    designs, gains = [], []
-    for joint, ratio, book in zip(joints, ratios, books):
-        designs.append(design_joint(joint.at_inertia(float(ratio)), design,
-                                    disturbance=bool(setup.feedforward)))
-        gains.append(book.gain(setup.gain, float(ratio)))
+    return design_joint(joint.at_inertia(float(ratio)), design, disturbance=bool(setup.feedforward))
+
+
+def build_path_controller(method: str, joints: Sequence[JointParams], robot: RobotConfig,
+                          ratios, books: Sequence[GainBook]):
+    """One decentralised controller for all axes with ``method``, each axis designed at its
+    ratio (as ``experiment.build_controller``: robust_ff uses ``ControllerParams.tracking``).
+
+    ``ppi_ff``: the P-PI cascade, each axis tuned at its ratio (``peers.build_ppi_axes``).
+    The shapers run the conventional loop (their reference is shaped: :func:`method_reference`).
+    """
+    if method == 'ppi_ff':
+        return peers.build_ppi_axes([j.at_inertia(float(r)) for j, r in zip(joints, ratios)],
+                                    robot.controller.period)
+    setup = method_setup(method)
+    designs = [method_design(method, j, robot, r) for j, r in zip(joints, ratios)]
+    gains = [book.gain(setup.gain, float(r)) for book, r in zip(books, ratios)]
     n = len(designs)
     return JointController(designs, [setup.modification] * n, gains, [setup.feedforward] * n)
+
+
+# --- gain scheduling by the pose --------------------------------------------------------------
+
+class PoseSchedule:
+    """Robust gain of each axis from the load inertia at the reference pose (issue item 3).
+
+    Per call: ``M_ii(q_d)`` of the model (payload included; one CRBA, ~15 us), the ratio
+    to the configured ``link_inertia``, and the axis's :class:`GainSchedule` lookup at it
+    (a Horner step). ``schedules`` is one schedule per axis, or None for a method whose
+    robust gain is not scheduled (then :meth:`gains` is None).
+    """
+
+    def __init__(self, model: RobotModel, joints: Sequence[JointParams],
+                 schedules: Sequence[GainSchedule] | None = None):
+        self.model = model
+        self.link_inertia = np.array([j.link_inertia for j in joints])
+        self.schedules = None if schedules is None else tuple(schedules)
+
+    @classmethod
+    def for_method(cls, method: str, model: RobotModel, joints: Sequence[JointParams],
+                   books: Sequence[GainBook], pose_gain: bool = True) -> 'PoseSchedule':
+        """The schedule of ``method``: the gain follows the pose when ``pose_gain`` and the
+        method's gain is one of :data:`POSE_GAIN_KINDS` (robust_scheduled, robust_ff and
+        robust_ff_posesched); 'robust' keeps its exact LMI gain of the start pose."""
+        kind = None if method == 'ppi_ff' else method_setup(method).gain
+        if not (pose_gain and kind in POSE_GAIN_KINDS):
+            return cls(model, joints, None)
+        return cls(model, joints, [b.schedule if kind == 'scheduled' else b.ff_schedule
+                                   for b in books])
+
+    def ratios(self, q) -> np.ndarray:
+        """``M_ii(q) / link_inertia`` (6,)."""
+        return self.model.load_inertia(q) / self.link_inertia
+
+    def gains(self, q) -> np.ndarray | None:
+        """Scheduled robust gains k (6,) at the pose ``q``, or None (not scheduled)."""
+        if self.schedules is None:
+            return None
+        return np.array([s.gain(float(r)) for s, r in zip(self.schedules, self.ratios(q))])
+
+
+def inertia_grid(start: float, low: float, high: float, points: int = GRID_POINTS) -> np.ndarray:
+    """Geometric grid of inertia ratios over ``[low, high]`` with ``start`` on it.
+
+    Spacing ``log(high/low)/(points - 1)`` in ``log rho``, anchored at ``start`` (so the
+    design at t = 0 is the start-pose design), extended by whole steps to cover both ends:
+    ``points`` ratios when ``start`` is an end, one more otherwise; one ratio when the range
+    is a point.
+    """
+    low, high = min(low, start), max(high, start)
+    if not (low > 0 and math.isfinite(high)):
+        raise ValueError(f'inertia_grid needs 0 < low <= high, got {low!r}, {high!r}')
+    if points < 2 or high <= low * (1.0 + 1e-9):
+        return np.array([float(start)])
+    step = math.log(high / low) / (points - 1)
+    first = math.floor(math.log(low / start) / step + 1e-9)
+    last = math.ceil(math.log(high / start) / step - 1e-9)
+    return float(start) * np.exp(step * np.arange(first, last + 1))
+
+
+class DesignGrid:
+    """A method's designs at a grid of inertia ratios per axis, to switch to along a path.
+
+    ``ratios[i]`` is axis i's grid (:func:`inertia_grid`); each point holds a one-joint
+    :class:`JointController` built from :func:`method_design` there, whose
+    :data:`DESIGN_ARRAYS` :meth:`install` copies into row i of the running controller. The
+    state (``x_hat``, ``torque``, ``iota``) is left as it is: ``x_hat`` and ``torque`` are
+    physical quantities of the same plant, and ``iota`` is the integral of the same error.
+    """
+
+    def __init__(self, method: str, joints: Sequence[JointParams], robot: RobotConfig,
+                 start, low, high, points: int = GRID_POINTS):
+        setup = method_setup(method)
+        self.ratios = tuple(inertia_grid(float(s), float(lo), float(hi), points)
+                            for s, lo, hi in zip(start, low, high))
+        self.start = tuple(int(np.argmin(np.abs(np.log(g / s))))
+                           for g, s in zip(self.ratios, start))
+        self.templates = tuple(
+            tuple(JointController([method_design(method, joint, robot, r)], [setup.modification],
+                                  [0.0], setup.feedforward) for r in grid)
+            for joint, grid in zip(joints, self.ratios))
+
+    @property
+    def size(self) -> int:
+        """Number of designs over all axes."""
+        return sum(len(g) for g in self.ratios)
+
+    def nearest(self, ratios) -> np.ndarray:
+        """Index (6,) of each axis's grid point nearest (in log) to ``ratios``."""
+        return np.array([int(np.argmin(np.abs(np.log(g / float(r)))))
+                         for g, r in zip(self.ratios, ratios)])
+
+    def install(self, ctrl: JointController, axis: int, index: int) -> None:
+        """Put design ``index`` of ``axis`` into ``ctrl`` (its state carried over)."""
+        template = self.templates[axis][index]
+        for name in DESIGN_ARRAYS:
+            getattr(ctrl, name)[axis] = getattr(template, name)[0]
+
+    def switch(self, ctrl: JointController, axes, indices, inputs, bumpless: bool = True) -> None:
+        """Install design ``indices[j]`` on ``axes[j]`` just before ``ctrl.step(*inputs)``.
+
+        ``inputs`` are that step's arguments (motor angle, the four references, torque
+        offset). With ``bumpless`` the integrator of each switched axis is re-set so that
+        this step gives the torque the old design would have given (bumpless transfer):
+        the torque is affine in ``iota`` with slope ``-k_iota``, so one probe step with each
+        design (from the same state, which is then restored) gives the shift.
+        """
+        if not bumpless:
+            for axis, index in zip(axes, indices):
+                self.install(ctrl, int(axis), int(index))
+            return
+        state = ctrl.get_state()
+        keep = (ctrl.theta_f.copy(), ctrl.s.copy(), ctrl.fault.copy())
+        args, offset = inputs[:5], inputs[5]
+        old = ctrl.step(*args, torque_offset=offset)
+        ctrl.set_state(state)
+        for axis, index in zip(axes, indices):
+            self.install(ctrl, int(axis), int(index))
+        new = ctrl.step(*args, torque_offset=offset)
+        ctrl.set_state(state)
+        ctrl.theta_f, ctrl.s, ctrl.fault = keep
+        axes = np.asarray(axes, dtype=int)
+        ctrl.iota[axes] += (new - old)[axes] / ctrl.k[axes, 0]
+
+
+# --- references and simulation ----------------------------------------------------------------
+
+def shape_path(ref: PathTrajectory, shapers: Sequence[tuple[np.ndarray, np.ndarray]]
+               ) -> PathTrajectory:
+    """Each axis's joint reference convolved with its own shaper (``(times, amplitudes)``).
+
+    ``q_i(t) = sum_j A_ij q_d,i(t - t_ij)`` for position, velocity, acceleration and jerk
+    alike, with exact delays (:meth:`PathTrajectory.sample`), as ``peers.shape_reference``
+    does for one axis. Axes shaped differently no longer move along the path in step, so
+    the tool leaves the path: the cost of shaping a multi-axis path. The motion ends
+    ``max t_ij`` later; the record is extended by as many whole periods, so the hold after
+    it is kept. ``s``, ``sd``, ``sdd`` are those of the unshaped command at the same times.
+    """
+    if len(shapers) != ref.q.shape[1]:
+        raise ValueError(f'shape_path: {ref.q.shape[1]} axes but {len(shapers)} shapers')
+    for times, amplitudes in shapers:
+        if not math.isclose(float(np.sum(amplitudes)), 1.0, rel_tol=0.0, abs_tol=1e-9):
+            raise ValueError('shape_path: shaper amplitudes must sum to 1 (the final pose '
+                             'would move)')
+    period = ref.period
+    delay = max(float(np.max(times)) for times, _ in shapers)
+    duration = ref.duration + delay
+    t = np.arange(len(ref.t) + math.ceil(delay / period - 1e-9)) * period
+    base = ref.sample(t)
+    series = [np.zeros_like(base.q) for _ in range(4)]
+    for axis, (times, amplitudes) in enumerate(shapers):
+        for ti, ai in zip(times, amplitudes):
+            copy = ref.sample(t - ti)
+            for out, part in zip(series, (copy.q, copy.qd, copy.qdd, copy.qddd)):
+                out[:, axis] += ai * part[:, axis]
+    q, qd, qdd, qddd = series
+    after = t >= duration
+    q[after] = ref.q[-1]
+    qd[after] = qdd[after] = qddd[after] = 0.0
+    return PathTrajectory(t=t, s=base.s, sd=base.sd, sdd=base.sdd, q=q, qd=qd, qdd=qdd,
+                          qddd=qddd, duration=duration, stretch=ref.stretch)
+
+
+def method_reference(method: str, ref: PathTrajectory, joints: Sequence[JointParams],
+                     robot: RobotConfig, ratios) -> PathTrajectory:
+    """The joint reference ``method`` runs: ``ref`` itself, or for ``shaper_zv`` /
+    ``shaper_zvd`` each axis shaped on the dominant mode of its conventional loop at its
+    design inertia (``peers.scheduled_shaper``)."""
+    kind = peers.SHAPER_KINDS.get(method)
+    if kind is None:
+        return ref
+    return shape_path(ref, [peers.axis_shaper(j.at_inertia(float(r)), robot.controller, kind)
+                            for j, r in zip(joints, ratios)])
 
 
 GRAVITY_MODES = ('drive', 'offset', 'none')
@@ -409,10 +679,44 @@ def deflection_reference(ref: PathTrajectory, twist: np.ndarray, period: float
     return ref.q + twist, ref.qd + d1, ref.qdd + d2, ref.qddd + d3
 
 
+@dataclass
+class SimulationLog:
+    """What :func:`simulate_path` did besides the plant response (for reports and tests)."""
+
+    t: np.ndarray                          # time of the run (the shapers' is longer)
+    duration: float                        # end of the method's reference motion [s]
+    reference: PathTrajectory | None = None   # the reference the method ran
+    gains: np.ndarray | None = None        # robust gains k per tick (n, 6), if scheduled
+    design: np.ndarray | None = None       # grid ratio in use per tick (n, 6), *_posesched
+    switches: int = 0                      # design changes over all axes, *_posesched
+    grid_size: int = 0                     # designs built up front, *_posesched
+
+
 def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, robot: RobotConfig,
                   ratios, books, gravity_axes=GRAVITY_AXES, gravity: str = 'drive',
-                  coupling: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                  coupling: bool = True, pose_gain: bool = True,
+                  redesign_period: float = REDESIGN_PERIOD, grid_points: int = GRID_POINTS,
+                  bumpless: bool | None = None, log: SimulationLog | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Run one method along ``ref`` on the coupled plant; link angles and torques (n, 6).
+
+    ``ref`` is the path's reference; a shaper runs its shaped version
+    (:func:`method_reference`, a longer record). ``ratios`` are the start-pose design
+    inertias. Scheduling by the pose, every tick, from the reference pose ``q_d(t)``:
+
+    * ``pose_gain`` (default on): robust_scheduled, robust_ff and robust_ff_posesched set
+      the robust gain k of each axis from ``M_ii(q_d)`` through its gain schedule
+      (:class:`PoseSchedule`, ``set_robust_gain``). Their observer and feedback stay at the
+      start pose -- a pole-placement design costs ~16 ms per axis, far beyond a 1 ms tick.
+    * ``*_posesched``: in addition every ``redesign_period`` the observer and feedback of
+      each axis switch to the nearest of ``grid_points`` designs built up front over the
+      inertia the path visits (:class:`DesignGrid`), the state carried over. ``bumpless``
+      (default None: for the conventional form only) re-sets the integrator so that the
+      torque does not jump at a switch (:meth:`DesignGrid.switch`). The conventional
+      integrator holds the whole command, so new gains on it jump the torque (on the
+      full path 45.9 mm max error without, 19.6 mm with); in robust_ff's tracking form it
+      holds only the error, and the torque change at a switch is mostly the feedforward
+      taking the new inertia, which is wanted (2.0 mm without, 5.0 mm with).
 
     ``gravity`` says how the motor torque ``g(q_d)/r`` on ``gravity_axes`` is applied:
 
@@ -421,16 +725,29 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
       carries gravity (deflection compensation). The controllers' observers know no
       gravity; seen from them the plant is then exactly their model in deviation
       variables (torsion ``th_s - g/K``), and the link settles on ``q_d``.
-    * ``'offset'``: passed as the controller's ``torque_offset``. The observers then see a
-      torque their model says accelerates the link; the 4-state observer is biased, and
-      ``robust_ff``'s disturbance estimate takes it for a motor disturbance, so its link
-      estimate is off by ``g/K`` (and the offset is cancelled twice, transiently).
+    * ``'offset'``: passed as the controller's ``torque_offset``; ``JointController``
+      feeds its observer the torque net of it, so this differs from ``'drive'`` only by
+      the missing deflection compensation: the observers take the gravity twist ``g/K``
+      of the spring for link motion, and the link settles ``g/K`` off ``q_d``.
     * ``'none'``: no compensation (the integrators carry gravity).
+
+    ``log``, if given, is filled in (:class:`SimulationLog`).
     """
     if gravity not in GRAVITY_MODES:
         raise ValueError(f'gravity must be one of {GRAVITY_MODES}, got {gravity!r}')
+    ref = method_reference(method, ref, joints, robot, ratios)
     ctrl = build_path_controller(method, joints, robot, ratios, books)
     period = robot.controller.period
+    schedule = PoseSchedule.for_method(method, model, joints, books, pose_gain)
+    grid = None
+    if method in POSE_SCHEDULED:
+        visited = pose_ratios(model, joints, ref.q)
+        grid = DesignGrid(method, joints, robot, ratios, visited.min(0), visited.max(0),
+                          grid_points)
+        every = max(1, int(round(redesign_period / period)))
+        current = np.array(grid.start)
+        if bumpless is None:          # the integrator carries the command only without ff
+            bumpless = not method_setup(method).feedforward
     plant = CoupledRobotPlant(joints, model, period, coupling=coupling)
     plant.reset(ref.q[0], preload=True)
     ctrl.reset(plant.measured_motor_angle)
@@ -443,14 +760,35 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
         offset = np.zeros_like(offset)
     inside = offset if gravity == 'offset' else np.zeros_like(offset)
     outside = offset - inside
+    n = len(ref.t)
     link = np.empty_like(ref.q)
     torque = np.empty_like(ref.q)
-    for i in range(len(ref.t)):
-        tau = ctrl.step(plant.measured_motor_angle, position[i], velocity[i], acceleration[i],
-                        jerk[i], torque_offset=inside[i])
+    gains = np.empty((n, ctrl.n)) if schedule.schedules is not None else None
+    design = np.empty((n, ctrl.n)) if grid is not None else None
+    switches = 0
+    for i in range(n):
+        if gains is not None:
+            gains[i] = schedule.gains(ref.q[i])
+            ctrl.set_robust_gain(gains[i])
+        inputs = (plant.measured_motor_angle, position[i], velocity[i], acceleration[i],
+                  jerk[i], inside[i])
+        if grid is not None:
+            if i % every == 0:
+                wanted = grid.nearest(schedule.ratios(ref.q[i]))
+                changed = np.flatnonzero(wanted != current)
+                if changed.size:
+                    grid.switch(ctrl, changed, wanted[changed], inputs, bumpless)
+                    switches += changed.size
+                current = wanted
+            design[i] = [g[c] for g, c in zip(grid.ratios, current)]
+        tau = ctrl.step(*inputs[:5], torque_offset=inputs[5])
         plant.step(tau + outside[i])
         link[i] = plant.link_angle
         torque[i] = plant.applied_torque
+    if log is not None:
+        log.t, log.duration, log.reference = ref.t, ref.duration, ref
+        log.gains, log.design = gains, design
+        log.switches, log.grid_size = switches, (grid.size if grid is not None else 0)
     return link, torque
 
 
@@ -462,9 +800,11 @@ def coupled_loop_damping(method: str, q, model: RobotModel, joints, robot: Robot
     The loop is the coupled plant (no friction, no quantisation, no torque limit) with the
     method's six decentralised controllers, gravity applied the ``'drive'`` way, holding
     ``q``. Its one-period map is linearised by central differences of the actual ``step``
-    code around the equilibrium (66 states: plant 24, controllers 6 x 7); the damping
-    follows from its eigenvalues as in ``closed_loop.damping_ratios``. For comparison,
-    the decoupled design loop of each axis has the damping its poles were placed for.
+    code around the equilibrium (66 states: plant 24, controllers 6 x 7; the P-PI 6 x 3);
+    the damping follows from its eigenvalues as in ``closed_loop.damping_ratios``. For
+    comparison, the decoupled design loop of each axis has the damping its poles were
+    placed for. The shapers' loop is the conventional one; at the start pose the
+    ``*_posesched`` methods run their base method's design.
     """
     from .core.closed_loop import damping_ratios
     smooth = [dataclasses.replace(j, coulomb_friction=0.0) for j in joints]
@@ -517,46 +857,67 @@ class PathRun:
     error: dict[str, np.ndarray]      # method -> (n,) path error [m]
     torque: dict[str, np.ndarray]
     rows: list[dict]
+    logs: dict[str, SimulationLog] = field(default_factory=dict)   # method -> time grid etc.
+    elapsed: dict[str, float] = field(default_factory=dict)        # method -> wall time [s]
 
 
 def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_METHODS,
              robot: RobotConfig | None = None, model: RobotModel | None = None,
              path: RoundedRectangle | None = None, figures: bool = True,
              details: bool = False, gravity: str = 'drive', damping: bool = True,
-             **trajectory_options):
+             pose_gain: bool = True, redesign_period: float = REDESIGN_PERIOD,
+             grid_points: int = GRID_POINTS, **trajectory_options):
     """Run the sec. 4.2 path for each method; one row per method (CSV/figures in ``out_dir``).
 
     Rows: ``method``, ``max_path_error_mm``, ``rms_path_error_mm``, ``duration_s`` (the
-    motion, without the hold), plus ``end_path_error_mm`` (at the end of the hold),
-    ``peak_torque_ratio`` (largest |tau| / limit) and, with ``damping``, ``zeta_min`` and
-    ``zeta_hz`` (:func:`coupled_loop_damping` at the start pose). ``gravity``: see
-    :func:`simulate_path`. With ``details`` returns a :class:`PathRun` instead of the rows.
+    method's motion, without the hold: for the shapers the shaped one, later by the
+    largest shaper delay), plus ``end_path_error_mm`` (at the end of the hold),
+    ``peak_torque_ratio`` (largest |tau| / limit), ``command_path_error_mm`` (largest
+    distance of the tool at the *commanded* joint angles to the path: 0 but for the
+    shapers, whose per-axis shaping bends the path), ``switches`` (design changes of the
+    ``*_posesched`` methods) and, with ``damping``, ``zeta_min`` and ``zeta_hz``
+    (:func:`coupled_loop_damping` at the start pose). The errors are over the method's
+    whole record (motion and 0.3 s hold). ``gravity``, ``pose_gain``, ``redesign_period``,
+    ``grid_points``: see :func:`simulate_path`. With ``details`` returns a :class:`PathRun`
+    instead of the rows.
     """
     robot = robot or load_robot()
     model = model or RobotModel()
     path = path or RoundedRectangle()
     joints = robot.joints
+    for method in methods:
+        if method != 'ppi_ff':
+            method_setup(method)                  # unknown names fail before any work
     ref = path_trajectory(model, joints, path, robot.controller.period, **trajectory_options)
     ratios = design_ratios(model, joints, ref.q[0])
-    visited = np.array([model.load_inertia(q) for q in ref.q[::20]]) / model.load_inertia(ref.q[0])
+    visited = pose_ratios(model, joints, ref.q[::20]) / ratios
     books = [GainBook(j, robot.controller) for j in joints]
     distance = PathDistance(path)
     run = PathRun(path, ref, ratios, np.array([visited.min(0), visited.max(0)]), {}, {}, {}, [])
     limits = np.array([j.torque_limit for j in joints])
     for method in methods:
+        start = time.perf_counter()
+        log = SimulationLog(ref.t, ref.duration)
         link, torque = simulate_path(method, ref, model, joints, robot, ratios, books,
-                                     gravity=gravity)
+                                     gravity=gravity, pose_gain=pose_gain,
+                                     redesign_period=redesign_period, grid_points=grid_points,
+                                     log=log)
         tool = tool_points(model, link)
         error = distance(tool)
         run.tool[method], run.error[method], run.torque[method] = tool, error, torque
+        run.logs[method] = log
         row = {'method': method, 'max_path_error_mm': 1e3 * float(error.max()),
                'rms_path_error_mm': 1e3 * float(np.sqrt(np.mean(error ** 2))),
-               'duration_s': ref.duration, 'end_path_error_mm': 1e3 * float(error[-1]),
-               'peak_torque_ratio': float(np.max(np.abs(torque) / limits))}
+               'duration_s': log.duration, 'end_path_error_mm': 1e3 * float(error[-1]),
+               'peak_torque_ratio': float(np.max(np.abs(torque) / limits)),
+               'command_path_error_mm': 1e3 * float(
+                   distance(tool_points(model, log.reference.q)).max()),
+               'switches': log.switches}
         if damping:
             row['zeta_min'], row['zeta_hz'] = coupled_loop_damping(
                 method, ref.q[0], model, joints, robot, ratios, books)
         run.rows.append(row)
+        run.elapsed[method] = time.perf_counter() - start
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -575,14 +936,17 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    """One line per method: path errors, motion duration, peak torque, coupled-loop damping."""
+    """One line per method: path errors, motion duration, how far the command itself leaves
+    the path, peak torque, coupled-loop damping."""
     head = ['method', 'max path error [mm]', 'RMS path error [mm]', 'duration [s]',
-            'error at end of hold [mm]', 'peak torque / limit', 'coupled loop zeta_min (at Hz)']
+            'error at end of hold [mm]', 'command off path [mm]', 'peak torque / limit',
+            'coupled loop zeta_min (at Hz)']
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for r in rows:
         zeta = (f"{r['zeta_min']:.3f} ({r['zeta_hz']:.1f})" if 'zeta_min' in r else '-')
         lines.append(f"| {r['method']} | {r['max_path_error_mm']:.3f} | {r['rms_path_error_mm']:.3f}"
                      f" | {r['duration_s']:.3f} | {r.get('end_path_error_mm', math.nan):.3f}"
+                     f" | {r.get('command_path_error_mm', math.nan):.3f}"
                      f" | {r['peak_torque_ratio']:.2f} | {zeta} |")
     return '\n'.join(lines)
 
@@ -628,7 +992,7 @@ def path_figures(out: Path, run: PathRun) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for method, error in run.error.items():
-        ax.plot(run.ref.t, 1e3 * error, label=method)
+        ax.plot(run.logs[method].t, 1e3 * error, label=method)
     ax.axvline(run.ref.duration, color='grey', lw=0.5)
     ax.set_xlabel('time [s]')
     ax.set_ylabel('path error [mm]')
@@ -649,15 +1013,21 @@ def main_path(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     parser.add_argument('--config', type=Path, default=None,
                         help='robot YAML (default config/robot.yaml)')
-    parser.add_argument('--methods', nargs='+', default=list(PATH_METHODS), choices=list(SETUPS))
+    parser.add_argument('--methods', nargs='+', default=list(PATH_METHODS),
+                        choices=list(PATH_METHODS))
     parser.add_argument('--gravity', default='drive', choices=GRAVITY_MODES,
                         help='how gravity compensation is applied (see simulate_path)')
+    parser.add_argument('--no-pose-gain', action='store_true',
+                        help='keep the robust gains of the start pose (see simulate_path)')
+    parser.add_argument('--redesign-ms', type=float, default=1e3 * REDESIGN_PERIOD,
+                        help='design switching period of the *_posesched methods [ms]')
     parser.add_argument('--no-figures', action='store_true')
     args = parser.parse_args(argv)
     robot = load_robot(args.config)
     start = time.perf_counter()
     run = run_path(args.out, args.methods, robot, figures=not args.no_figures, details=True,
-                   gravity=args.gravity)
+                   gravity=args.gravity, pose_gain=not args.no_pose_gain,
+                   redesign_period=1e-3 * args.redesign_ms)
     elapsed = time.perf_counter() - start
     path = run.path
     print(f'# sec. 4.2 path: {path.size[0]:g} m x {path.size[1]:g} m rectangle, corner radius '
@@ -668,6 +1038,8 @@ def main_path(argv: list[str] | None = None) -> int:
           + ', '.join(f'{r:.2f}' for r in run.ratios))
     print('M_ii along the path / M_ii(q0): '
           + ', '.join(f'{lo:.2f}-{hi:.2f}' for lo, hi in run.inertia_span.T))
+    print('wall time per method [s]: '
+          + ', '.join(f'{m} {t:.2f}' for m, t in run.elapsed.items()))
     print(f'{len(run.rows)} methods in {elapsed:.1f} s; table in {args.out / "path.csv"}')
     return 0
 

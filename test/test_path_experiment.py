@@ -80,6 +80,8 @@ def test_path_distance_of_known_points(path):
                                          [1.80, 0.0, 0.5],         # 5 cm outside
                                          [2.35, 0.2, 0.5]]),       # on the far side
                                [0.25, 0.01, 0.05, 0.0], atol=1e-9)
+    # just after the start of the closed path (where first and last vertex coincide)
+    assert distance(path.points([1e-4, path.length - 1e-4])).max() < 1e-9
 
 
 # --- time scaling --------------------------------------------------------------------------
@@ -159,6 +161,10 @@ def test_csv_and_figures_are_written(short_run):
     for name in ('fig9_path.png', 'fig10_corners.png', 'path_error.png'):
         assert (out / name).stat().st_size > 10_000
     assert '| robust_ff |' in pe.markdown_table(run.rows)
+    paper_and_peers = {'conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff',
+                       'ppi_ff', 'shaper_zv', 'shaper_zvd'}
+    assert paper_and_peers <= {r['method'] for r in written}
+    assert all(math.isfinite(float(r[c])) for r in written for c in pe.CSV_COLUMNS[1:])
 
 
 def test_gravity_through_the_controller_offset_biases_robust_ff(model, robot, short_run):
@@ -169,7 +175,8 @@ def test_gravity_through_the_controller_offset_biases_robust_ff(model, robot, sh
                                gravity='offset')
     error = pe.PathDistance(SHORT)(pe.tool_points(model, link))
     # the disturbance observer takes gravity for a motor torque: mm of static error
-    assert error[-1] > 1e-3 > 1e-3 * run.rows[2]['end_path_error_mm']
+    ff_row = next(r for r in run.rows if r['method'] == 'robust_ff')
+    assert error[-1] > 1e-3 > 1e-3 * ff_row['end_path_error_mm']
     assert error.max() > 2 * run.error['robust_ff'].max()
     with pytest.raises(ValueError, match='gravity must be one of'):
         pe.simulate_path('robust_ff', run.ref, model, robot.joints, robot, ratios, books,
@@ -182,3 +189,182 @@ def test_design_inertia_is_the_models_at_the_start_pose(model, robot, ref):
     np.testing.assert_allclose(design, model.load_inertia(ref.q[0]))
     assert ratios[1] < 0.6 and ratios[4] > 2.0     # config and model disagree on axes 2, 5
     assert math.isclose(ratios[0], 1.05, abs_tol=0.01)
+
+
+# --- every method on the path ----------------------------------------------------------------
+
+def rows_of(run):
+    return {r['method']: r for r in run.rows}
+
+
+def test_every_method_runs_the_path_without_saturating_or_diverging(short_run):
+    run, _, _ = short_run
+    rows = rows_of(run)
+    assert list(rows) == list(pe.PATH_METHODS)
+    # values of this deterministic run, pinned to 5 %
+    for method, max_mm in (('ppi_ff', 6.74), ('shaper_zv', 16.50), ('shaper_zvd', 20.42),
+                           ('conventional_posesched', 14.07), ('robust_ff_posesched', 1.66)):
+        assert rows[method]['max_path_error_mm'] == pytest.approx(max_mm, rel=0.05), method
+    assert rows['robust_ff']['max_path_error_mm'] < rows['conventional']['max_path_error_mm']
+    assert rows['robust_ff']['max_path_error_mm'] < rows['ppi_ff']['max_path_error_mm']
+    # the model-based modification alone drifts (s' = -(B_L/J_L) s): still off at the end
+    assert rows['modified']['end_path_error_mm'] > 1.0
+    # robust_scheduled is robust with the scheduled k: the same k, the same run
+    assert rows['robust_scheduled']['max_path_error_mm'] == pytest.approx(
+        rows['robust']['max_path_error_mm'], abs=1e-3)
+    for method in pe.PATH_METHODS:
+        if method != 'modified':
+            assert rows[method]['end_path_error_mm'] < 1.0, method       # settles back
+    assert rows['ppi_ff']['peak_torque_ratio'] <= 1.0
+
+
+def test_shaped_runs_reach_the_final_point_later_and_off_the_path(short_run, model):
+    run, _, _ = short_run
+    rows = rows_of(run)
+    for method in ('shaper_zv', 'shaper_zvd'):
+        log = run.logs[method]
+        command = log.reference
+        # each axis delayed by its own shaper; the slowest (axis 1) sets the duration
+        delay = log.duration - run.ref.duration
+        assert 0.1 < delay < 0.5
+        assert rows[method]['duration_s'] == pytest.approx(run.ref.duration + delay)
+        assert log.t[-1] - log.duration >= pe.HOLD - 1e-9       # the hold is kept
+        np.testing.assert_array_equal(command.q[-1], run.ref.q[-1])
+        end = run.tool[method][-1]
+        assert np.linalg.norm(end - model.forward_kinematics(run.ref.q[-1])) < 1e-4
+        # different delays per axis: the command itself leaves the path (mm)
+        assert rows[method]['command_path_error_mm'] > 1.0
+    assert run.logs['shaper_zvd'].duration > run.logs['shaper_zv'].duration
+    assert rows['conventional']['command_path_error_mm'] < 1e-3
+
+
+def test_pose_scheduled_runs_stay_stable(short_run):
+    run, _, _ = short_run
+    rows = rows_of(run)
+    for method, bound in (('conventional_posesched', 20.0), ('robust_ff_posesched', 2.5)):
+        assert rows[method]['max_path_error_mm'] < bound
+        assert rows[method]['end_path_error_mm'] < 1.0
+        assert rows[method]['peak_torque_ratio'] < 1.0
+        assert rows[method]['switches'] > 10
+        assert np.all(np.isfinite(run.error[method]))
+
+
+def test_pose_schedule_follows_the_load_inertia(short_run, model, robot):
+    run, _, _ = short_run
+    log = run.logs['robust_ff_posesched']
+    ratios = pe.pose_ratios(model, robot.joints, run.ref.q)
+    # t = 0: the start-pose design, and the start-pose gains
+    np.testing.assert_allclose(log.design[0], run.ratios, rtol=1e-12)
+    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    start_k = [b.gain('scheduled_ff', float(r)) for b, r in zip(books, run.ratios)]
+    np.testing.assert_allclose(log.gains[0], start_k, rtol=1e-9)   # (LMI solved anew)
+    # where axis 1 is heaviest, its design is the grid point nearest M_11 at the last switch
+    far = int(np.argmax(ratios[:, 0]))
+    switch = far - far % int(round(pe.REDESIGN_PERIOD / robot.controller.period))
+    assert ratios[far, 0] > 1.2 * run.ratios[0]
+    grid = pe.inertia_grid(run.ratios[0], ratios[:, 0].min(), ratios[:, 0].max())
+    nearest = grid[np.argmin(np.abs(np.log(grid / ratios[switch, 0])))]
+    assert log.design[far, 0] == pytest.approx(nearest, rel=1e-12)
+    assert log.design[far, 0] > 1.2 * log.design[0, 0]
+    # the robust gain k of this model is inertia-independent: scheduling it changes nothing
+    np.testing.assert_allclose(log.gains, np.broadcast_to(log.gains[0], log.gains.shape),
+                               rtol=1e-9)
+    assert run.logs['robust'].gains is None and run.logs['robust_scheduled'].gains is not None
+
+
+def test_pose_schedule_is_the_gain_schedule_at_the_model_inertia(model, robot):
+    books = [pe.GainBook(j, robot.controller) for j in robot.joints[:1]] * 6
+    schedule = pe.PoseSchedule.for_method('robust_scheduled', model, robot.joints, books)
+    q = np.array([0.3, 0.2, -0.4, 0.5, -0.6, 0.1])
+    ratios = model.load_inertia(q) / np.array([j.link_inertia for j in robot.joints])
+    np.testing.assert_allclose(schedule.ratios(q), ratios, rtol=1e-14)
+    np.testing.assert_allclose(schedule.gains(q),
+                               [books[0].schedule.gain(float(r)) for r in ratios], rtol=1e-14)
+    assert pe.PoseSchedule.for_method('robust', model, robot.joints, books).gains(q) is None
+    assert pe.PoseSchedule.for_method('robust_ff', model, robot.joints, books,
+                                      pose_gain=False).gains(q) is None
+
+
+def test_inertia_grid_is_anchored_on_the_start_and_covers_the_range():
+    grid = pe.inertia_grid(1.0, 1.0, 1.6, points=4)
+    np.testing.assert_allclose(grid, 1.6 ** (np.arange(4) / 3), rtol=1e-12)
+    inner = pe.inertia_grid(1.2, 1.0, 1.6, points=4)
+    assert 1.2 in inner and inner[0] <= 1.0 and inner[-1] >= 1.6
+    np.testing.assert_allclose(np.diff(np.log(inner)), math.log(1.6) / 3, rtol=1e-12)
+    np.testing.assert_array_equal(pe.inertia_grid(0.7, 0.7, 0.7), [0.7])
+
+
+@pytest.fixture(scope='module')
+def small_grid(robot):
+    ones = np.ones(6)
+    high = np.array([1.5, 1, 1, 1, 1, 1])
+    return pe.DesignGrid('conventional', robot.joints, robot, ones, ones, high, points=2)
+
+
+def test_design_grid_install_gives_the_design_built_there(robot, small_grid):
+    assert [len(g) for g in small_grid.ratios] == [2, 1, 1, 1, 1, 1]
+    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    ctrl = pe.build_path_controller('conventional', robot.joints, robot, np.ones(6), books)
+    small_grid.install(ctrl, 0, 1)
+    there = pe.build_path_controller('conventional', robot.joints, robot,
+                                     [1.5, 1, 1, 1, 1, 1], books)
+    for name in pe.DESIGN_ARRAYS:
+        np.testing.assert_array_equal(getattr(ctrl, name), getattr(there, name), err_msg=name)
+    # every other per-joint array of the controller is state or a method number, not design
+    state = {'x_hat', 'iota', 'torque', 'theta_m0', 'theta_f', 's', 'fault', 'modification',
+             'robust_gain', 'feedforward'}
+    per_joint = {k for k, v in vars(ctrl).items() if isinstance(v, np.ndarray)}
+    assert per_joint - state == set(pe.DESIGN_ARRAYS)
+
+
+def test_bumpless_switch_keeps_the_torque_of_the_step(robot, small_grid):
+    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    ctrl = pe.build_path_controller('conventional', robot.joints, robot, np.ones(6), books)
+    ctrl.reset(np.zeros(6))
+    zero = np.zeros(6)
+    for i in range(50):          # a motor lagging a moving reference: integrator loaded
+        ctrl.step(np.full(6, -1e-3 * i), np.full(6, 1e-3 * i), np.full(6, 0.1), zero, zero)
+    inputs = (np.full(6, -0.05), np.full(6, 0.05), np.full(6, 0.1), zero, zero, zero)
+    state = ctrl.get_state()
+    old = ctrl.step(*inputs[:5])
+    ctrl.set_state(state)
+    small_grid.switch(ctrl, [0], [1], inputs, bumpless=True)
+    np.testing.assert_array_equal(ctrl.get_state()[:, :6], state[:, :6])
+    assert ctrl.iota[0] != state[0, 6]
+    np.testing.assert_allclose(ctrl.step(*inputs[:5]), old, rtol=1e-9, atol=1e-9)
+    ctrl.set_state(state)
+    small_grid.install(ctrl, 0, 0)
+    small_grid.switch(ctrl, [0], [1], inputs, bumpless=False)       # plain carry-over: a bump
+    assert abs(ctrl.step(*inputs[:5])[0] - old[0]) > 1e-3
+
+
+# --- the reference at any time, and shaped per axis ---------------------------------------------
+
+def test_sample_reproduces_the_grid_and_interpolates_without_evaluator(ref):
+    at = ref.sample(ref.t)
+    for name in ('s', 'sd', 'sdd', 'q', 'qd', 'qdd', 'qddd'):
+        np.testing.assert_array_equal(getattr(at, name), getattr(ref, name), err_msg=name)
+    before = ref.sample([-0.1])
+    np.testing.assert_array_equal(before.q[0], ref.q[0])
+    assert np.all(before.qd == 0.0) and np.all(before.qddd == 0.0)
+    plain = pe.dataclasses.replace(ref, evaluator=None)
+    mid = ref.t[:-1] + 0.3 * ref.period
+    np.testing.assert_allclose(plain.sample(mid).q, ref.sample(mid).q, atol=1e-6)
+
+
+def test_shape_path_is_the_sum_of_delayed_copies_per_axis(ref):
+    times = [np.array([0.0, 0.0123]), np.array([0.0, 0.0371, 0.0742])] + [np.zeros(1)] * 4
+    amps = [np.array([0.6, 0.4]), np.array([0.5, 0.3, 0.2])] + [np.ones(1)] * 4
+    shaped = pe.shape_path(ref, list(zip(times, amps)))
+    assert shaped.duration == pytest.approx(ref.duration + 0.0742, rel=1e-12)
+    assert len(shaped.t) == len(ref.t) + math.ceil(0.0742 / ref.period)
+    t = shaped.t
+    expected = 0.6 * ref.sample(t).qd[:, 0] + 0.4 * ref.sample(t - 0.0123).qd[:, 0]
+    np.testing.assert_allclose(shaped.qd[:, 0], expected, atol=1e-15)
+    expected = sum(a * ref.sample(t - d).q[:, 1] for d, a in zip(times[1], amps[1]))
+    np.testing.assert_allclose(shaped.q[:, 1], expected, atol=1e-12)
+    np.testing.assert_allclose(shaped.qdd[:len(ref.t), 2:], ref.qdd[:, 2:], atol=0.0)
+    np.testing.assert_array_equal(shaped.q[-1], ref.q[-1])
+    assert np.all(shaped.qd[t >= shaped.duration] == 0.0)
+    with pytest.raises(ValueError, match='sum to 1'):
+        pe.shape_path(ref, [(np.array([0.0, 0.1]), np.array([0.5, 0.6]))] * 6)

@@ -280,3 +280,45 @@ def test_shapers_remove_the_overshoot_at_the_price_of_delay(nominal_runs):
     assert conv.servo_delay_ms < zv.servo_delay_ms < zvd.servo_delay_ms < conv.servo_delay_ms + 15
     assert max(zv.overshoot_deg, zvd.overshoot_deg) < 0.1 * conv.overshoot_deg
     assert zv.settling_ms < conv.settling_ms
+
+
+# ---------------------------------------------------------------- the six-axis path
+
+def test_reachable_tuning_is_tune_ppi_where_that_reaches_the_damping():
+    joint = AXIS1.at_inertia(1.05)
+    assert peers.tune_ppi_reachable(joint, T) == peers.tune_ppi(joint, T)
+
+
+def test_reachable_tuning_lowers_the_floor_to_what_the_grid_reaches():
+    axis6 = ROBOT.joints[5].at_inertia(1.03)      # motor twice the load: ~0.26 at best
+    with pytest.raises(ValueError, match='no gain set reaches damping 0.3'):
+        peers.tune_ppi(axis6, T)
+    grid = peers.ppi_grid(axis6, T)
+    tuning = peers.tune_ppi_reachable(axis6, T)
+    best = grid.damping.max()
+    floor = math.floor(best / 0.01) * 0.01
+    assert 0.25 <= floor <= best < floor + 0.01 < peers.MIN_DAMPING
+    assert tuning.damping >= floor
+    admissible = grid.decay[grid.damping >= floor]
+    assert tuning.decay == admissible.max()
+    assert tuning == peers.tune_ppi(axis6, T, min_damping=floor)   # the same rule, lower floor
+
+
+def test_build_ppi_axes_tunes_each_axis_at_its_own_inertia():
+    assumed = [j.at_inertia(r) for j, r in zip(ROBOT.joints, (1.05, 0.53, 1.17, 0.94, 2.26, 1.03))]
+    ctrl = peers.build_ppi_axes(assumed, T)
+    assert ctrl.n == 6 and ctrl.joints == tuple(assumed)
+    for joint, gains in zip(assumed, ctrl.gains):
+        assert gains == peers.tune_ppi_reachable(joint, T).gains
+    np.testing.assert_allclose(ctrl.limit, [j.torque_limit for j in ROBOT.joints])
+
+
+def test_axis_shaper_is_the_cached_scheduled_shaper():
+    joint = AXIS1.at_inertia(1.5)
+    times, amps = peers.axis_shaper(joint, CTRL, 'zvd')
+    expected = peers.scheduled_shaper(joint, CTRL, 'zvd')
+    np.testing.assert_array_equal(times, expected[0])
+    np.testing.assert_array_equal(amps, expected[1])
+    assert peers.axis_shaper(joint, CTRL, 'zvd')[0] is times
+    with pytest.raises(ValueError):
+        times[0] = 1.0                            # shared: read-only

@@ -79,7 +79,10 @@ settling are measured against the original, unshaped command.
 
 Integration with the batched experiment: :func:`build_ppi` (one batched P-PI of the
 cases' poses), :func:`shaped_references` (per-case (steps, cases) references; shaped
-cases use the conventional controller), :data:`PEER_METHODS`.
+cases use the conventional controller), :data:`PEER_METHODS`. With the six-axis path
+(``path_experiment``): :func:`build_ppi_axes` (one P-PI over the axes, each tuned by
+:func:`tune_ppi_reachable` at its own inertia) and :func:`axis_shaper` (cached
+:func:`scheduled_shaper` per axis).
 """
 from __future__ import annotations
 
@@ -539,3 +542,84 @@ def shaped_references(cases, joint: JointParams, controller: ControllerParams, r
             cache[key] = (shaped.position, shaped.velocity, shaped.acceleration, shaped.jerk)
         columns.append(cache[key])
     return ReferenceBatch(*(np.column_stack([c[k] for c in columns]) for k in range(4)))
+
+
+# --------------------------------------------------------------------------------------
+# Integration with the six-axis path (sec. 4.2, ``path_experiment``)
+# --------------------------------------------------------------------------------------
+
+class PPIGrid(NamedTuple):
+    """Every gain set of the tuning grid with its worst-case damping and decay rate."""
+
+    combos: list[tuple[float, float, float]]   # (c_v, n_p, n_i) per gain set
+    gains: list[PPIGains]
+    damping: np.ndarray                        # worst over the four corners
+    decay: np.ndarray                          # worst min(-Re s) over the four corners [1/s]
+
+
+def ppi_grid(joint_assumed: JointParams, period: float, uncertainty: float = 0.2,
+             velocity_ratios: Sequence[float] = VELOCITY_RATIOS,
+             position_divisors: Sequence[float] = POSITION_DIVISORS,
+             integral_divisors: Sequence[float] = INTEGRAL_DIVISORS,
+             filter_bandwidth: float = FILTER_BANDWIDTH) -> PPIGrid:
+    """The grid :func:`tune_ppi` searches, evaluated: worst damping and decay of every gain set
+    over the corners (true inertia and stiffness each ``1 +- uncertainty`` times assumed)."""
+    combos = [(c, p, i) for c in velocity_ratios for p in position_divisors
+              for i in integral_divisors]
+    gains = [ppi_rule(joint_assumed, c, p, i, filter_bandwidth) for c, p, i in combos]
+    zeta = np.full(len(gains), np.inf)
+    decay = np.full(len(gains), np.inf)
+    for di in (-uncertainty, uncertainty):
+        for dk in (-uncertainty, uncertainty):
+            true = joint_assumed.scaled(1.0 + di, 1.0 + dk)
+            m = ppi_loop_matrices(joint_assumed, gains, true, period)
+            z, d = _damping_and_decay(m, period)
+            zeta, decay = np.minimum(zeta, z), np.minimum(decay, d)
+    return PPIGrid(combos, gains, zeta, decay)
+
+
+def tune_ppi_reachable(joint_assumed: JointParams, period: float,
+                       min_damping: float = MIN_DAMPING, resolution: float = 0.01,
+                       **grid_options) -> PPITuning:
+    """:func:`tune_ppi`, with the damping floor lowered where the grid cannot reach it.
+
+    The floor is ``min_damping`` if some gain set reaches it (then the result is exactly
+    :func:`tune_ppi`'s), else the best worst-case damping of the grid rounded down to
+    ``resolution``; among the sets at or above the floor the fastest worst-case decay wins.
+    Needed on the path for axis 6 at its design inertia: its motor is twice as heavy as its
+    load (``r^2 J_m = 10`` against ``J_L = 5.2 kg m^2``), and motor-velocity feedback then
+    damps the two-mass mode to 0.260 at best over the +-20 % box; its floor is 0.26.
+    """
+    grid = ppi_grid(joint_assumed, period, **grid_options)
+    best = float(grid.damping.max())
+    floor = min_damping if best >= min_damping else math.floor(best / resolution) * resolution
+    ok = np.flatnonzero(grid.damping >= floor)
+    chosen = int(ok[np.argmax(grid.decay[ok])])
+    c, p, i = grid.combos[chosen]
+    return PPITuning(gains=grid.gains[chosen], velocity_ratio=c, position_divisor=p,
+                     integral_divisor=i, damping=float(grid.damping[chosen]),
+                     decay=float(grid.decay[chosen]))
+
+
+@lru_cache(maxsize=64)
+def _reachable_tuning(joint_assumed: JointParams, period: float) -> PPITuning:
+    return tune_ppi_reachable(joint_assumed, period)
+
+
+def build_ppi_axes(joints_assumed: Sequence[JointParams], period: float) -> PPIController:
+    """One P-PI+FF controller over several axes, each tuned (:func:`tune_ppi_reachable`,
+    cached per joint) at its own assumed joint -- e.g. the six axes of a path at their
+    design inertias."""
+    joints_assumed = tuple(joints_assumed)
+    gains = [_reachable_tuning(j, float(period)).gains for j in joints_assumed]
+    return PPIController(joints_assumed, period, gains)
+
+
+@lru_cache(maxsize=256)
+def axis_shaper(joint_assumed: JointParams, controller: ControllerParams,
+                kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`scheduled_shaper` cached per (frozen) joint, controller and kind; the arrays
+    returned are read-only (they are shared)."""
+    times, amplitudes = scheduled_shaper(joint_assumed, controller, kind)
+    times.flags.writeable = amplitudes.flags.writeable = False
+    return times, amplitudes
