@@ -955,8 +955,11 @@ def markdown_table(rows: list[dict]) -> str:
 
 def path_figures(out: Path, run: PathRun) -> None:
     """Write ``fig9_path.png`` (top view: reference and each method), ``fig10_corners.png``
-    (the two far corners magnified) and ``path_error.png`` (path error over time)."""
+    (the two far corners magnified), ``path_error.png`` (path error over time) and
+    ``fig5_axis1_inertia.png`` (axis-1 load inertia against the pose)."""
+    from .core.robot_model import plot_axis1_inertia
     from .figures import _plt
+    plot_axis1_inertia(Path(out) / 'fig5_axis1_inertia.png')
     plt = _plt()
     reference = run.path.points(np.linspace(0.0, run.path.length, 4000))
 
