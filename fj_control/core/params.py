@@ -15,7 +15,27 @@ from typing import Any, Mapping
 
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / 'config'
+PACKAGE = 'fj_control'
+
+
+def share_path(*parts: str) -> Path:
+    """A data file of the package: the source tree when run from it, else the installed share.
+
+    From a checkout (or an editable install) ``config/`` and ``urdf/`` sit next to the
+    Python packages; after ``colcon build`` they are in ``share/fj_control/``, found through
+    the ament index.
+    """
+    source = Path(__file__).resolve().parents[2].joinpath(*parts)
+    if source.exists():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(PACKAGE)).joinpath(*parts)
+    except (ImportError, LookupError, ValueError):
+        return source
+
+
+CONFIG_DIR = share_path('config')
 
 
 class ParameterError(ValueError):

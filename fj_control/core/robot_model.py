@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio
 
-URDF_PATH = Path(__file__).resolve().parents[2] / 'urdf' / 'fj165.urdf'
+from .params import share_path
+
+URDF_PATH = share_path('urdf', 'fj165.urdf')
 JOINTS = ('axis1', 'axis2', 'axis3', 'axis4', 'axis5', 'axis6')
 TOOL_FRAME = 'payload'        # the payload link: its origin is the payload centre of mass
 FLANGE_FRAME = 'link6'        # the link6 frame sits on the flange face, x = flange normal

@@ -6,8 +6,11 @@ cached schedules match the configured design; stale or missing entries are rebui
 the file rewritten. ``~/rebuild_schedule`` (std_srvs/Trigger) rebuilds from scratch.
 
 The load inertia of each joint follows LOAD_INERTIA (link-side J_L [kg m^2], latched;
-a message may name some of the joints) or the ``inertia_ratio`` parameter ([] = 1,
-[x] = every joint, or one per joint), whichever changed last. On every change it
+a message may name some of the joints), the ``inertia_ratio`` parameter ([] = 1,
+[x] = every joint, or one per joint), or — with ``pose_topic`` set — the robot's pose:
+link angles from a JointState on that topic, through the six-axis model
+(``fj_control.core.robot_model``, pinocchio), ``J_i = M_ii(q)`` with the payload, at most
+every ``pose_period`` seconds; whichever changed last. On every change it
 publishes ROBUST_GAINS (latched) with fields ``servo.GAIN_TABLE_FIELDS``: the contract's
 ``inertia_ratio, robust_gain_k, robust_P`` and ``robust_gain_k_ff, robust_P_ff`` for
 ``robust_ff``.
@@ -25,6 +28,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -33,7 +37,8 @@ from fj_control.core.servo import (GAIN_TABLE_FIELDS, ScheduleSet, inertia_to_ra
 from fj_control.nodes import (declare_robot, descriptor, spin_until_stopped,
                               stop_on_signals)
 from fj_msgs_py import qos, topics
-from fj_msgs_py.convert import ContractError, gains_to_msg, msg_to_load_inertia
+from fj_msgs_py.convert import (ContractError, NameIndex, gains_to_msg, joint_state_to_arrays,
+                                msg_to_load_inertia)
 
 
 class GainServerNode(Node):
@@ -58,6 +63,20 @@ class GainServerNode(Node):
         self.create_subscription(Float64MultiArray, topics.LOAD_INERTIA, self._on_load_inertia,
                                  qos.LATCHED)
         self.create_service(Trigger, topics.REBUILD_SCHEDULE_SERVICE, self._on_rebuild)
+        pose_topic = self.declare_parameter('pose_topic', '', descriptor(
+            'JointState topic of the link angles to schedule by pose through the robot model '
+            '("" = off; e.g. /fj/link_state_true in simulation)', read_only=True)).value
+        self.pose_period = self.declare_parameter('pose_period', 0.02, descriptor(
+            'shortest interval between pose-driven updates [s]', read_only=True)).value
+        self._model, self._last_pose_ns = None, None
+        if pose_topic:
+            from fj_control.core.robot_model import JOINTS, RobotModel
+            if self.robot.names != JOINTS:
+                raise ValueError(f'pose_topic needs the six model axes {JOINTS} as joints, '
+                                 f'got {self.robot.names}')
+            self._model = RobotModel()
+            self._pose_index = NameIndex(self.robot.names)
+            self.create_subscription(JointState, pose_topic, self._on_pose, qos.STATE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.publish_gains()
         self.get_logger().info(f'gain server up: {n} joints')
@@ -104,6 +123,26 @@ class GainServerNode(Node):
         ratio = self.ratio.copy()
         ratio[index] = inertia_to_ratio(joints, inertia)
         if not np.array_equal(ratio, self.ratio):
+            self.ratio = ratio
+            self.publish_gains()
+
+    def _on_pose(self, msg: JointState) -> None:
+        """Load inertia from the pose: ``M_ii(q)`` of the model, rate-limited by ``pose_period``."""
+        now = self.get_clock().now().nanoseconds
+        if self._last_pose_ns is not None and now - self._last_pose_ns < self.pose_period * 1e9:
+            return
+        try:
+            q, _, _ = joint_state_to_arrays(msg, self._pose_index)
+        except (ContractError, ValueError, KeyError) as exc:
+            self.get_logger().warning(f'pose rejected: {exc}', throttle_duration_sec=5.0)
+            return
+        if q is None or len(q) != 6 or not np.all(np.isfinite(q)):
+            self.get_logger().warning('pose rejected: need six finite link angles',
+                                      throttle_duration_sec=5.0)
+            return
+        self._last_pose_ns = now
+        ratio = inertia_to_ratio(self.robot.joints, self._model.load_inertia(q))
+        if not np.allclose(ratio, self.ratio, rtol=1e-9, atol=0.0):
             self.ratio = ratio
             self.publish_gains()
 
