@@ -42,7 +42,7 @@ DEFAULT_JERK = 200.0   # rad/s^3: reaches 5 rad/s^2 in 25 ms; the move lasts 0.4
 HOLD = 1.6             # s recorded after the move (settling + 1 s residual window)
 CSV_COLUMNS = ('inertia_ratio', 'inertia_error', 'stiffness_error', 'method', 'servo_delay_ms',
                'servo_delay_xcorr_ms', 'settling_ms', 'max_error_deg', 'peak_torque_nm',
-               'residual_deg', 'overshoot_deg', 'zeta_min')
+               'residual_deg', 'overshoot_deg', 'zeta_min', 'residual_oscillation_deg')
 
 
 @dataclass(frozen=True)
@@ -279,7 +279,8 @@ def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
     conv = {(r['inertia_ratio'], r['inertia_error'], r['stiffness_error']): r
             for r in rows if r['method'] == 'conventional'}
     head = ['method', 'delay red. median (min)', 'settle red. median (min)', 'max settle ms',
-            'peak torque max Nm', 'residual max deg', 'overshoot max deg', 'zeta_min (grid)']
+            'peak torque max Nm', 'residual max deg', 'oscillation max deg', 'overshoot max deg',
+            'zeta_min (grid)']
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for m in methods:
         rs = [r for r in rows if r['method'] == m]
@@ -287,13 +288,13 @@ def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
         dred = np.array([_reduction(conv[k]['servo_delay_ms'], r['servo_delay_ms']) for k, r in zip(keys, rs)])
         sred = np.array([_reduction(conv[k]['settling_ms'], r['settling_ms']) for k, r in zip(keys, rs)])
         settle = max(r['settling_ms'] for r in rs)
-        resid = np.nanmax([r['residual_deg'] for r in rs]) if any(
-            math.isfinite(r['residual_deg']) for r in rs) else math.nan
+        resid, osc = (np.nanmax([r[key] for r in rs]) if any(math.isfinite(r[key]) for r in rs)
+                      else math.nan for key in ('residual_deg', 'residual_oscillation_deg'))
         lines.append('| ' + ' | '.join([
             m, _median_min(dred) if m != 'conventional' else '-',
             _median_min(sred) if m != 'conventional' else '-',
             f'{settle:.0f}', f"{max(r['peak_torque_nm'] for r in rs):.1f} (limit {joint.torque_limit:g})",
-            f'{resid:.4f}', f"{max(r['overshoot_deg'] for r in rs):.3f}",
+            f'{resid:.4f}', f'{osc:.4f}', f"{max(r['overshoot_deg'] for r in rs):.3f}",
             f"{min(r['zeta_min'] for r in rs):.2f}"]) + ' |')
     return '\n'.join(lines)
 

@@ -177,3 +177,14 @@ def test_module_does_not_import_rclpy():
     imported |= {node.module.split('.')[0] for node in ast.walk(tree)
                  if isinstance(node, ast.ImportFrom) and node.module}
     assert 'rclpy' not in imported
+
+
+def test_residual_oscillation_keeps_a_vibration_and_drops_a_creep():
+    from fj_control.core.metrics import residual_oscillation, residual_vibration
+    t = np.arange(3000) * 1e-3
+    ref = np.zeros_like(t)
+    creep = -math.radians(0.01) * np.exp(-(t - 1.0).clip(0) / 0.3)     # band edge -> 0, no ringing
+    ring = math.radians(0.004) * np.sin(2 * math.pi * 20.0 * t)          # 0.008 deg p-p at 20 Hz
+    assert math.degrees(residual_vibration(t, ref, creep, 1.0)) > 0.009
+    assert math.degrees(residual_oscillation(t, ref, creep, 1.0)) < 0.001
+    assert math.degrees(residual_oscillation(t, ref, ring, 1.0)) == pytest.approx(0.008, rel=0.05)

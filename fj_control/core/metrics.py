@@ -162,6 +162,31 @@ def residual_vibration(t: np.ndarray, reference: np.ndarray, response: np.ndarra
     return float(np.ptp(error))
 
 
+DEFAULT_TREND = 0.1   # s: the moving average that residual_oscillation removes
+
+
+def residual_oscillation(t: np.ndarray, reference: np.ndarray, response: np.ndarray,
+                         t_settle: float, window: float = DEFAULT_WINDOW,
+                         trend: float = DEFAULT_TREND) -> float:
+    """Peak-to-peak [rad] of the *oscillating* part of ``e`` in the residual window.
+
+    :func:`residual_vibration` starts where ``|e|`` enters the settling band, so an error
+    that creeps from the band edge to zero already has one band of peak-to-peak with no
+    vibration at all. Here the slow part is removed first: ``e`` minus its centred moving
+    average over ``trend`` seconds (edges held), then the peak-to-peak over the window.
+    A sinusoid faster than ``1/trend`` passes almost unchanged; a creep does not.
+    """
+    t, reference, response = _check_signals(t, reference=reference, response=response)
+    t_settle = _check_instant(t, t_settle, 't_settle')
+    from scipy.ndimage import uniform_filter1d
+    samples = max(1, int(round(float(trend) / _period(t))) | 1)   # odd, centred
+    error = reference - response
+    fast = error - uniform_filter1d(error, samples, mode='nearest')
+    tol = UNIFORM_RTOL * _period(t)
+    inside = (t >= t_settle - tol) & (t <= t_settle + float(window) + tol)
+    return float(np.ptp(fast[inside]))
+
+
 @dataclass(frozen=True)
 class StepMetrics:
     """Metrics of one step response in the units of the experiment table.
@@ -178,6 +203,7 @@ class StepMetrics:
     peak_torque_nm: float        # peak_torque
     residual_deg: float          # residual_vibration after t_end + settling time
     overshoot_deg: float         # overshoot beyond the final reference
+    residual_oscillation_deg: float = math.nan   # residual_oscillation, same window
 
 
 def step_metrics(t: np.ndarray, reference: np.ndarray, response: np.ndarray, torque: np.ndarray,
@@ -195,6 +221,8 @@ def step_metrics(t: np.ndarray, reference: np.ndarray, response: np.ndarray, tor
     settle = settling_time(t, reference, response, t_end, band)
     residual = (residual_vibration(t, reference, response, t_end + settle, window)
                 if math.isfinite(settle) else math.nan)
+    oscillation = (residual_oscillation(t, reference, response, t_end + settle, window)
+                   if math.isfinite(settle) else math.nan)
     final = reference[-1]
     return StepMetrics(
         servo_delay_ms=1e3 * servo_delay_50(t, reference, response),
@@ -204,6 +232,7 @@ def step_metrics(t: np.ndarray, reference: np.ndarray, response: np.ndarray, tor
         peak_torque_nm=peak_torque(torque),
         residual_deg=math.degrees(residual),
         overshoot_deg=math.degrees(overshoot(final, response, final - reference[0])),
+        residual_oscillation_deg=math.degrees(oscillation),
     )
 
 
