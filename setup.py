@@ -30,6 +30,8 @@ setup(
             'controller_node = fj_control.nodes.controller_node:main',
             'plant_node = fj_control.nodes.plant_node:main',
             'gain_server_node = fj_control.nodes.gain_server_node:main',
+            'can_bridge_node = fj_control.nodes.can_bridge_node:main',
+            'fj-can = fj_control.bringup_can:main',
         ],
     },
 )

@@ -19,7 +19,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).with_name('colcon')
 EXECUTABLES = {'controller_node': 'controller up', 'plant_node': 'plant up',
-               'gain_server_node': 'gain server up', 'fj-sim': 'fj-sim up'}
+               'gain_server_node': 'gain server up', 'fj-sim': 'fj-sim up',
+               'can_bridge_node': 'can bridge up', 'fj-can': 'fj-can up'}
 IGNORE = shutil.ignore_patterns('.venv', '.git', '.ci', 'build', 'install', 'log', 'results',
                                 'test', 'bench', 'docs', '__pycache__', '*.egg-info')
 

@@ -9,11 +9,15 @@ cycle (``rx_timeout``), which bounds real waiting on the bus.
 
 One control period, ``cycle(now)``:
 
-1. watchdogs at ``now``: age of the last torque command, age of each drive's heartbeat;
+1. the frames that came in since the last cycle; watchdogs at ``now``: age of the last
+   torque command, age of each drive's heartbeat;
 2. per drive an RPDO1 (controlword, target torque), then SYNC;
 3. receive until every NMT-operational drive's TPDO1 and TPDO2 are in or ``rx_timeout``
    has passed; heartbeats, EMCYs and error frames are handled as they come;
 4. statusword and feedback checks; return a :class:`CycleResult`.
+
+Steps 1-2 are :meth:`BridgeCore.send_cycle`, 3-4 :meth:`BridgeCore.receive_cycle`: a
+bridge with several buses sends on all of them before it receives on any.
 
 Safe-state policy: every fault trips the whole bridge, latched. From the next RPDO on
 (in the same cycle for the time-based watchdogs) every drive gets target torque 0 and
@@ -310,6 +314,7 @@ class BridgeCore:
         self._trip_reason = ''
         self._active: set = set()       # conditions reported and not yet cleared
         self._diagnostics: deque[Diagnostic] = deque(maxlen=max_diagnostics)
+        self._sent = False              # send_cycle put its SYNC on the bus
         self.malformed_frames = 0
 
     # -- public API ---------------------------------------------------------------
@@ -372,7 +377,22 @@ class BridgeCore:
         self._command_time = float(now)
 
     def cycle(self, now: float) -> CycleResult:
-        """One control period at bridge time ``now`` [s]: watchdogs, RPDOs + SYNC, TPDOs."""
+        """One control period at bridge time ``now`` [s]: watchdogs, RPDOs + SYNC, TPDOs.
+
+        The same as :meth:`send_cycle` then :meth:`receive_cycle`.
+        """
+        self.send_cycle(now)
+        return self.receive_cycle(now)
+
+    def send_cycle(self, now: float) -> None:
+        """First half of :meth:`cycle`: watchdogs, then the RPDOs and the SYNC.
+
+        A bridge with several buses sends on all of them before receiving on any, so
+        every bus gets its SYNC at (nearly) the same instant. Frames that came in since
+        the last cycle (heartbeats, EMCYs) are handled first, so a late cycle does not
+        read as a lost heartbeat and an EMCY stops this cycle's RPDOs already.
+        """
+        self._receive(now, False)
         self._watch_time(now)
         if self.operational:
             controlword = Command.ENABLE_OPERATION.value
@@ -381,7 +401,12 @@ class BridgeCore:
         else:
             controlword = Command.QUICK_STOP.value
             torque = np.zeros_like(self._commanded)
-        self._exchange(now, [controlword] * len(self._drives), torque)
+        self._sent = self._send_pdos(now, [controlword] * len(self._drives), torque)
+
+    def receive_cycle(self, now: float) -> CycleResult:
+        """Second half of :meth:`cycle`: the TPDOs of this SYNC, statusword checks."""
+        self._receive(now, self._sent)
+        self._sent = False
         self._watch_drives(now)
         return CycleResult(
             position=counts_to_rad(self._position_counts, self._cpr, self._direction),
@@ -389,6 +414,11 @@ class BridgeCore:
             fresh=np.array([d.got1 and d.got2 for d in self._drives]),
             torque=self._torque.copy(), drives=self.status(),
             operational=self.operational, fault=self._trip_reason)
+
+    def poll(self, now: float) -> None:
+        """Handle the frames waiting on the bus (heartbeats, EMCYs) without sending a SYNC,
+        e.g. after another bus's blocking bring-up."""
+        self._receive(now, False)
 
     def status(self) -> tuple[DriveStatus, ...]:
         """Per-drive status for periodic /diagnostics."""
@@ -471,6 +501,9 @@ class BridgeCore:
             if not blocked:
                 return
             if now >= deadline:
+                for d, b in blocked:       # each blocked drive gets its own ERROR
+                    d.fault = f'{d.cfg.label} {b} after {now - start:.3g} s'
+                    self._report(Level.ERROR, d.cfg.name, f'{what} failed: {d.fault}', now)
                 raise self._fail('; '.join(f'{d.cfg.label} {b} after {now - start:.3g} s'
                                            for d, b in blocked) + hint(), now)
             self._sleep(self._period)
@@ -555,6 +588,10 @@ class BridgeCore:
 
     def _exchange(self, now: float, controlwords: Sequence[int], torque: np.ndarray) -> None:
         """RPDO1 to every drive, SYNC, then the TPDOs of this SYNC."""
+        self._receive(now, self._send_pdos(now, controlwords, torque))
+
+    def _send_pdos(self, now: float, controlwords: Sequence[int], torque: np.ndarray) -> bool:
+        """RPDO1 to every drive, then SYNC; False if a send failed (the rest is skipped)."""
         permille = torque_to_permille(torque, self._rated, self._limit, self._direction)
         self._torque = permille_to_torque(permille, self._rated, self._direction)
         sent = True
@@ -563,8 +600,7 @@ class BridgeCore:
             if not sent:
                 break
             d.controlword = controlword
-        sent = sent and self._send(SYNC_COB_ID, pack_sync(), now)
-        self._receive(now, sent)
+        return sent and self._send(SYNC_COB_ID, pack_sync(), now)
 
     def _receive(self, now: float, expect_pdos: bool) -> None:
         """Handle the frames on the bus; if ``expect_pdos``, wait up to ``rx_timeout`` for
@@ -721,9 +757,9 @@ class BridgeCore:
             return
         self._tripped = True
         self._trip_reason = message
-        for j in self.joints:
-            if j.name != name:
-                self._report(Level.WARN, j.name, f'quick stop: {message}', now)
+        for d in self._drives:
+            if d.cfg.name != name and not d.fault:
+                self._report(Level.WARN, d.cfg.name, f'quick stop: {message}', now)
 
     def _drive_fault(self, d: _Drive, key: str | None, message: str, now: float) -> None:
         text = f'{d.cfg.label} {message}'

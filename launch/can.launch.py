@@ -1,0 +1,48 @@
+"""fj_control on a robot PC with CiA 402 drives on SocketCAN: gain server, controller, CAN bridge.
+
+    ros2 launch fj_control can.launch.py [mode:=robust] [bridge_config:=/path/can_bridge.yaml]
+
+Bring the interfaces up first (the bitrate is set on the link, not by the node)::
+
+    sudo ip link set can0 type can bitrate 1000000 && sudo ip link set can0 up
+    sudo ip link set can1 type can bitrate 1000000 && sudo ip link set can1 up
+
+config/can_bridge.yaml puts axes 1-3 on can0 and axes 4-6 on can1 (six drives at 1 kHz
+do not fit on one 1 Mbit/s bus). One bridge node drives both buses: it publishes one
+encoder message with all six joints, as the controller expects. Wall-clock time
+throughout (no /clock): the bridge's 1 kHz timer is the control clock. The bridge brings
+the drives up once the controller is matched; after any fault it holds every drive in
+quick stop until ``ros2 service call /can_bridge/reset std_srvs/srv/Trigger`` (reset the
+controller too: ``/controller/reset``). ``fj-can run`` brings up the same nodes over
+simulated drives where there is no CAN hardware.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+PACKAGE = 'fj_control'
+
+
+def generate_launch_description():
+    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
+    robot = os.path.join(config, 'robot.yaml')
+    controller = os.path.join(config, 'controller.yaml')
+    bridge = LaunchConfiguration('bridge_config')
+    return LaunchDescription([
+        DeclareLaunchArgument('mode', default_value='robust',
+                              choices=['conventional', 'modified', 'robust', 'robust_ff'],
+                              description='controller mode'),
+        DeclareLaunchArgument('bridge_config',
+                              default_value=os.path.join(config, 'can_bridge.yaml'),
+                              description='CAN bridge parameters (buses, node ids, scaling)'),
+        Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
+             output='screen', parameters=[robot, controller]),
+        Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
+             parameters=[robot, controller, {'mode': LaunchConfiguration('mode')}]),
+        Node(package=PACKAGE, executable='can_bridge_node', name='can_bridge', output='screen',
+             parameters=[bridge]),
+    ])
