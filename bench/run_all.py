@@ -1,132 +1,363 @@
-"""Benchmarks (not tests): control-core step cost, offline simulation speed, gain synthesis.
+"""Benchmarks (not tests): ``make bench`` runs them all in about seven minutes.
 
-Run with ``make bench``. Prints one markdown table, writes ``bench/RESULTS.md`` (with the
-machine) and ``bench/results.json``. Each figure is measured beside its baseline in the
-same run; medians and p99 over repeated timings. The ROS-loop figures of the benchmark
-issue need the ROS nodes and are not measured here yet.
+Prints one markdown table and writes it to ``bench/RESULTS.md`` with the machine (cores,
+CPU, Python, numpy, BLAS, thread environment) and the analysis of the targets, and the
+headline figures to ``bench/results.json``. Every figure is measured beside its baseline
+in the same run. The parts, each its own module:
+
+* ``machine``: the machine and its floor (vCPU stalls, a bare 1 ms sleep loop);
+* ``core_step``: the control tick, 1 and 6 joints, against a per-joint loop and the
+  step of before this issue;
+* ``ros_loop``: the 1 kHz loop over ROS in real time (latency, late periods, CPU,
+  memory) per executor design, lockstep speed, idle CPU;
+* ``sim_speed``: offline simulation speed, 6 joints and the batched sec. 4.1 grid;
+* ``synthesis``: LMI solves, schedule builds, closed form, lookup.
+
+``python -m bench.run_all --ros-seconds 10`` shortens the real-time loop runs (60 s each
+by default).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
-from fj_control.core.joint_controller import JointController, design_joint
-from fj_control.core.params import load_robot
-from fj_control.core.robust_gain import robust_design
-from fj_control.core.schedule import GainSchedule, build_schedules
-from fj_plant_sim.joint_plant import JointPlant
+from . import core_step, machine, ros_loop, sim_speed, synthesis
+
+# DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 HERE = Path(__file__).resolve().parent
+TARGETS = {'core_step_6j_us': 50.0, 'ros_p99_ms': 0.5, 'lockstep_rtf': 3.0, 'offline_rtf': 200.0}
 
 
-def _times(fn, repeats: int) -> np.ndarray:
-    out = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter_ns()
-        fn()
-        out[i] = (time.perf_counter_ns() - t0) / 1e3
-    return out  # microseconds
+def _med(a) -> float:
+    return float(np.median(a))
 
 
-def baseline_step(designs):
-    """A straightforward per-joint Python loop over numpy: the same maths, one joint at a time."""
-    state = [dict(x=np.zeros(5), tau=0.0, iota=0.0) for _ in designs]
-
-    def step(y, qd, vd, ad):
-        out = np.empty(len(designs))
-        for i, d in enumerate(designs):
-            s = state[i]
-            x = d.phi @ s['x'] + d.gamma * s['tau']
-            x = x + d.observer_gain * (y[i] - x[0])
-            j = d.joint
-            th_l = x[0] / j.gear_ratio - x[2]
-            e = th_l - qd[i]
-            wr = vd[i] - d.slope * e
-            ar = ad[i] - d.slope * (x[3] - vd[i])
-            sv = x[3] - wr
-            th_f = j.gear_ratio * ((j.link_inertia * ar + j.link_damping * wr) / j.stiffness + th_l) \
-                - j.gear_ratio * 0.05 * sv
-            k = d.feedback
-            tau = -(k[0] * s['iota'] + k[1] * y[i] + k[2] * x[1] + k[3] * x[2] + k[4] * x[3])
-            tau = min(max(tau, -j.torque_limit), j.torque_limit)
-            s['iota'] += d.period * (th_f - y[i])
-            s['x'], s['tau'] = x, tau
-            out[i] = tau
-        return out
-    return step
+def _p99(a) -> float:
+    return float(np.percentile(a, 99))
 
 
-def bench_core(repeats=20000):
-    robot = load_robot()
-    rows = {}
-    for n in (1, 6):
-        designs = [design_joint(j, robot.controller) for j in robot.joints[:n]]
-        ctrl = JointController(designs, np.ones(n), np.full(n, 0.05))
-        base = baseline_step(designs)
-        y, z = np.zeros(n), np.zeros(n)
-        vec = _times(lambda: ctrl.step(y, z, z, z), repeats)
-        ref = _times(lambda: base(y, z, z, z), repeats)
-        rows[n] = (vec, ref)
-    return rows
+def _spread(a, digits: int = 1) -> str:
+    return f'min {min(a):.{digits}f}, max {max(a):.{digits}f}'
 
 
-def bench_offline(seconds=2.0):
-    robot = load_robot()
-    designs = [design_joint(j, robot.controller) for j in robot.joints]
-    ctrl = JointController(designs, np.ones(6), np.full(6, 0.05))
-    plant = JointPlant(robot.joints, robot.controller.period)
-    steps = int(seconds / robot.controller.period)
-    z = np.zeros(6)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        plant.step(ctrl.step(plant.measured_motor_angle, z, z, z))
-    return seconds / (time.perf_counter() - t0)
+def measure(ros_seconds: float) -> dict:
+    t0 = time.monotonic()
+    out = {'machine': machine.describe(), 'floor_stalls': machine.vcpu_stalls(3.0),
+           'floor_sleep': machine.sleep_loop(3.0)}
+    out['core'] = core_step.bench(ticks=10_000)
+    out['offline'] = sim_speed.offline()
+    out['batched'] = sim_speed.batched()
+    out['profile'] = sim_speed.profile()
+    out['synthesis'] = synthesis.bench()
+    out['callbacks'] = ros_loop.callback_cost(5000)
+    out['idle'] = {f'{ex} {spin}': ros_loop.idle_cpu(ex, spin, 4.0, domain=170 + i)
+                   for i, (ex, spin) in enumerate(ros_loop.IDLE_CASES)}
+    out['lockstep'] = {}
+    for i, name in enumerate(ros_loop.BENCH_CONFIGS):    # 3 runs of 3 s: the VM is noisy
+        runs = [ros_loop.lockstep(name, 3.0, 1.0, domain=180 + i) for _ in range(3)]
+        median_run = sorted(runs, key=lambda r: r['realtime_factor'])[1]
+        out['lockstep'][name] = dict(median_run, runs=[r['realtime_factor'] for r in runs])
+    out['loop'] = {name: ros_loop.run(name, ros_seconds, domain=190 + i)
+                   for i, name in enumerate(ros_loop.BENCH_CONFIGS)}
+    out['wall_s'] = time.monotonic() - t0
+    return out
 
 
-def bench_synthesis():
-    robot = load_robot()
-    j, c = robot.joints[0], robot.controller
-    robust_design(j, 1.0, c)  # compile once
-    lmi = _times(lambda: robust_design(j, 1.3, c), 50) / 1e3
-    t0 = time.perf_counter()
-    build_schedules(robot)
-    build = time.perf_counter() - t0
-    sched = GainSchedule.build(j, c)
-    lookup = _times(lambda: sched.gain(0.77), 20000)
-    return lmi, build, lookup
+# ----------------------------------------------------------------------- table ---
+
+def table(m: dict) -> str:
+    rows = [('figure', 'value', 'spread', 'baseline (same run)', 'note')]
+    for (n, mode), t in m['core'].items():
+        vec, prev, loop = t['vectorised'], t['previous'], t['per_joint']
+        rows.append((f'core step, {n} joint{"s" if n > 1 else ""}, {mode} [us]',
+                     f'{_med(vec):.1f}', f'p99 {_p99(vec):.1f}',
+                     f'per-joint loop {_med(loop):.1f} (p99 {_p99(loop):.1f}); '
+                     f'previous step {_med(prev):.1f}',
+                     f'{_med(loop) / _med(vec):.2f}x the loop, {_med(prev) / _med(vec):.2f}x '
+                     f'the previous'))
+    off = m['offline']
+    rows.append(('offline sim, 6 joints at 1 kHz [x real time]', f'{_med(off["today"]):.1f}',
+                 _spread(off['today']), f'previous steps {_med(off["previous"]):.1f}',
+                 f'3 runs of 2 s; target {TARGETS["offline_rtf"]:g}'))
+    b = m['batched']
+    rows.append((f'offline sec. 4.1 grid, batched ({b["cases"]} joints) [joint-s per s]',
+                 f'{_med(b["joint_sim_s_per_wall_s"]):.0f}',
+                 _spread(b['joint_sim_s_per_wall_s']), '-',
+                 f'{b["sim_s"]:.1f} s simulated in {_med(b["wall_s"]):.2f} s wall'))
+    base = m['lockstep']['single']['realtime_factor']
+    for name, r in m['lockstep'].items():
+        cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
+        rows.append((f'lockstep over ROS, {name} [x real time]', f'{r["realtime_factor"]:.2f}',
+                     _spread(r['runs'], 2) + f' (3 runs of 3 s); {r["ticks_per_s"]:.0f} ticks/s',
+                     f'single {base:.2f} ({r["realtime_factor"] / base:.1f}x)'
+                     if name != 'single' else '-', f'CPU {cpu}; {r["resends"]} resends'))
+    for name, r in m['loop'].items():
+        lat, t2t = r['latency_ms'], r['tick_to_torque_ms']
+        cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
+        rss = ', '.join(f'{k} {v:.0f} MB' for k, v in r['peak_rss_mb'].items())
+        gcs = sum(sum(g['count']) for g in r['gc'].values())
+        single = m['loop']['single']
+        rows.append((f'ROS loop 1 kHz, {name}: encoder->torque [ms]', f'p50 {lat["p50"]:.3f}',
+                     f'p99 {lat["p99"]:.3f}, p99.9 {lat["p999"]:.2f}, max {lat["max"]:.1f}',
+                     f'single: p50 {single["latency_ms"]["p50"]:.3f}, p99 '
+                     f'{single["latency_ms"]["p99"]:.3f}, late {single["late"]}'
+                     if name != 'single' else '-',
+                     f'late {r["late"]} of {r["periods"]} ({r["missing"]} never came); '
+                     f'tick->torque p99 {t2t["p99"]:.3f}; CPU {cpu}; peak RSS {rss}; '
+                     f'{gcs} GC passes'))
+    names = {'controller': 'controller encoder callback', 'plant_tick': 'plant real-time tick',
+             'plant_torque': 'plant torque callback'}
+    for key, c in m['callbacks'].items():
+        rows.append((f'{names[key]}, in process, no DDS wait [us]', f'{c["p50"]:.1f}',
+                     f'p99 {c["p99"]:.1f}', '-', 'called directly: conversions, servo or '
+                     'plant step, publishes'))
+    executors = {'single': 'SingleThreadedExecutor', 'events': 'EventsExecutor'}
+    for key, cpu in m['idle'].items():
+        executor, spin = key.split()
+        how = 'spin_once(timeout) loop, as the nodes\' main' if spin == 'once' \
+            else 'blocking executor.spin()'
+        rows.append((f'idle controller process, {executors[executor]}, {how} [% of a core]',
+                     f'{cpu:.1f}', '-', '-', 'no traffic at all'))
+    s = m['synthesis']
+    rows += [
+        ('LMI solve at fixed gamma (one grid point) [ms]', f'{_med(s["lmi_solve_us"]) / 1e3:.2f}',
+         f'p99 {_p99(s["lmi_solve_us"]) / 1e3:.2f}',
+         f'closed form {_med(s["closed_form_us"]):.2f} us', 'cvxpy + Clarabel, 4 vertices'),
+        ('robust_design (min gamma + gain: 2 solves) [ms]',
+         f'{_med(s["robust_design_us"]) / 1e3:.2f}', f'p99 {_p99(s["robust_design_us"]) / 1e3:.2f}',
+         '-', 'the exact gain at one pose'),
+        (f'schedule build, 6 joints x {s["grid_points"]} points [s]',
+         f'{_med(s["schedule_build_6j_s"]):.2f}',
+         f'{_spread(s["schedule_build_6j_s"], 2)}; '
+         f'first (cold) {s["schedule_build_6j_cold_s"]:.2f}',
+         '-', f'with robust_ff\'s (ScheduleSet.build, at start-up) '
+         f'{_med(s["schedule_set_build_6j_s"]):.2f} s'),
+        ('scheduled-gain lookup, one joint [us]', f'{_med(s["lookup_us"]):.2f}',
+         f'p99 {_p99(s["lookup_us"]):.2f}', '-',
+         f'gain table of 6 joints {_med(s["table_6j_us"]):.1f} us'),
+    ]
+    st, sl = m['floor_stalls'], m['floor_sleep']
+    rows.append(('machine floor: vCPU stalls > 0.5 ms, both CPUs busy [per s]',
+                 ', '.join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in st),
+                 'longest ' + ', '.join(f'{x["longest_ms"]:.0f} ms' for x in st), '-',
+                 'time lost ' + ', '.join(f'{x["lost_percent"]:.1f} %' for x in st)))
+    rows.append(('machine floor: 1 ms sleep, wake-up lateness [ms]', f'p50 {sl["p50_ms"]:.3f}',
+                 f'p99 {sl["p99_ms"]:.3f}, max {sl["max_ms"]:.1f}', '-',
+                 f'{sl["over_0.5ms"]} of {sl["periods"]} wake-ups > 0.5 ms late'))
+    lines = ['| ' + ' | '.join(r) + ' |' for r in rows]
+    lines.insert(1, '|' + '---|' * len(rows[0]))
+    return '\n'.join(lines)
 
 
-def main() -> int:
-    core = bench_core()
-    rtf = [bench_offline() for _ in range(3)]
-    lmi, build, lookup = bench_synthesis()
-    med = lambda a: float(np.median(a))
-    p99 = lambda a: float(np.percentile(a, 99))
-    lines = ['| figure | median | p99 | baseline median | ratio |', '|---|---|---|---|---|']
-    for n, (vec, ref) in core.items():
-        lines.append(f'| core step, {n} joint(s) [us] | {med(vec):.1f} | {p99(vec):.1f} | '
-                     f'{med(ref):.1f} (per-joint loop) | {med(ref) / med(vec):.2f}x |')
-    lines.append(f'| offline sim 6 joints at 1 kHz [x real time] | {np.median(rtf):.1f} '
-                 f'(min {min(rtf):.1f}, max {max(rtf):.1f}) | - | - | - |')
-    lines.append(f'| LMI solve (robust_design, 2 solves) [ms] | {med(lmi):.2f} | {p99(lmi):.2f} | - | - |')
-    lines.append(f'| schedule build, 6 joints [s] | {build:.2f} | - | - | - |')
-    lines.append(f'| scheduled-gain lookup [us] | {med(lookup):.2f} | {p99(lookup):.2f} | - | - |')
-    table = '\n'.join(lines)
-    machine = f'{platform.node()} {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}'
-    print(table)
-    (HERE / 'RESULTS.md').write_text(f'# Benchmark results\n\nMachine: {machine}\nCommand: `make bench`\n\n{table}\n')
-    results = {
-        'core_step_6j_us_median': med(core[6][0]),
-        'core_step_6j_baseline_us_median': med(core[6][1]),
-        'offline_realtime_factor': float(np.median(rtf)),
-        'schedule_build_6j_s': build,
+# ----------------------------------------------------------------- headline ---
+
+def headline(m: dict) -> dict:
+    core6 = m['core'][(6, 'robust')]
+    loop = m['loop'][ros_loop.HEADLINE]
+    best_lockstep = max(m['lockstep'].values(), key=lambda r: r['realtime_factor'])
+    out = {
+        'core_step_6j_us_median': _med(core6['vectorised']),
+        'core_step_6j_baseline_us_median': _med(core6['per_joint']),
+        'ros_loop_latency_p50_ms': loop['latency_ms']['p50'],
+        'ros_loop_latency_p99_ms': loop['latency_ms']['p99'],
+        'ros_loop_late_periods': loop['late'],
+        'ros_loop_periods': loop['periods'],
+        'lockstep_ros_realtime_factor': best_lockstep['realtime_factor'],
+        'offline_realtime_factor': _med(m['offline']['today']),
+        'schedule_build_6j_s': _med(m['synthesis']['schedule_build_6j_s']),
+        # more, all numbers
+        'core_step_6j_us_p99': _p99(core6['vectorised']),
+        'core_step_6j_previous_us_median': _med(core6['previous']),
+        'core_step_6j_robust_ff_us_median': _med(m['core'][(6, 'robust_ff')]['vectorised']),
+        'core_step_1j_us_median': _med(m['core'][(1, 'robust')]['vectorised']),
+        'core_step_1j_baseline_us_median': _med(m['core'][(1, 'robust')]['per_joint']),
+        'offline_previous_realtime_factor': _med(m['offline']['previous']),
+        'offline_batched_joint_s_per_s': _med(m['batched']['joint_sim_s_per_wall_s']),
+        'lmi_solve_ms_median': _med(m['synthesis']['lmi_solve_us']) / 1e3,
+        'closed_form_gain_us_median': _med(m['synthesis']['closed_form_us']),
+        'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),
+        'schedule_build_6j_cold_s': m['synthesis']['schedule_build_6j_cold_s'],
+        'gain_lookup_us_median': _med(m['synthesis']['lookup_us']),
+        'floor_sleep_wakeups_over_0_5ms': m['floor_sleep']['over_0.5ms'],
+        'floor_sleep_wakeups': m['floor_sleep']['periods'],
+        'bench_wall_s': m['wall_s'],
     }
-    (HERE / 'results.json').write_text(json.dumps(results, indent=2) + '\n')
+    for name, r in m['loop'].items():
+        out[f'ros_loop_{name}_latency_p50_ms'] = r['latency_ms']['p50']
+        out[f'ros_loop_{name}_latency_p99_ms'] = r['latency_ms']['p99']
+        out[f'ros_loop_{name}_latency_max_ms'] = r['latency_ms']['max']
+        out[f'ros_loop_{name}_late_periods'] = r['late']
+        out[f'ros_loop_{name}_periods'] = r['periods']
+        for role, cpu in r['cpu_percent'].items():
+            out[f'ros_loop_{name}_cpu_{role}_percent'] = cpu
+        for role, rss in r['peak_rss_mb'].items():
+            out[f'ros_loop_{name}_peak_rss_{role}_mb'] = rss
+    for name, r in m['lockstep'].items():
+        out[f'lockstep_{name}_realtime_factor'] = r['realtime_factor']
+    for key, cpu in m['idle'].items():
+        out[f'idle_cpu_{key.replace(" ", "_")}_percent'] = cpu
+    return out
+
+
+# ------------------------------------------------------------------ the text ---
+
+def machine_text(m: dict) -> str:
+    d = m['machine']
+    env = ', '.join(f'{k}={v}' for k, v in d['env'].items())
+    return (f'{d["cores"]} cores ({d["cores_usable"]} usable), {d["cpu_model"]}, Linux '
+            f'{d["kernel"]}; Python {d["python"]}, numpy {d["numpy"]} ({d["blas"]}), rclpy '
+            f'{d["rclpy"]}; environment: {env}')
+
+
+def analysis(m: dict, h: dict) -> str:
+    core = h['core_step_6j_us_median']
+    loop = m['loop']
+    head = loop[ros_loop.HEADLINE]
+    best = min(loop.values(), key=lambda r: r['latency_ms']['p99'])
+    sl, stalls, cb = m['floor_sleep'], m['floor_stalls'], m['callbacks']
+    off, offp = h['offline_realtime_factor'], h['offline_previous_realtime_factor']
+    lock = max(m['lockstep'].items(), key=lambda kv: kv[1]['realtime_factor'])
+    gc_passes = sum(sum(g['count']) for r in loop.values() for g in r['gc'].values())
+    gc_text = ('No garbage-collector pass ran in any window.' if gc_passes == 0 else
+               f'{gc_passes} garbage-collector passes ran in the windows (longest '
+               f'{max(max(g["max_ms"]) for r in loop.values() for g in r["gc"].values()):.1f} '
+               f'ms).')
+    expected = head['duration_s'] * 1000
+
+    def verdict(ok: bool) -> str:
+        return 'met' if ok else 'missed'
+
+    def lat(r: dict) -> str:
+        return (f'p50 {r["latency_ms"]["p50"]:.3f} ms, p99 {r["latency_ms"]["p99"]:.3f} ms, '
+                f'{r["late"]} late of {r["periods"]}, {_cpu(r)}')
+    return f'''## Targets
+
+* **Core step, 6 joints <= 50 us median: {verdict(core <= TARGETS["core_step_6j_us"])}.**
+  {core:.1f} us (mode robust; robust_ff {h["core_step_6j_robust_ff_us_median"]:.1f} us)
+  against {h["core_step_6j_previous_us_median"]:.1f} us for the step of before this issue
+  and {h["core_step_6j_baseline_us_median"]:.1f} us for the per-joint loop, same run. What
+  is left is about 50 numpy calls per tick at ~0.4 us each: call overhead, not arithmetic.
+  Fewer calls means fusing operations, and every fusion changes the rounding: a compiled
+  (N, 8, 13) matrix of the linear part, probed from the readable code, took 10.6 us but
+  moved 400 cells of the sec. 4.1 table, by up to 13 % (a 1e-16 difference flips a 20-bit
+  encoder count now and then, and the residual is a limit cycle of such counts). So
+  "results unchanged to 1e-9" means bit-identical, and at that bar this is about the floor
+  short of compiled code. For one joint the per-joint loop
+  ({h["core_step_1j_baseline_us_median"]:.1f} us)
+  beats numpy ({h["core_step_1j_us_median"]:.1f} us): a Python float operation costs
+  ~50 ns, a numpy call ~400 ns.
+* **ROS loop, p99 <= 0.5 ms: {verdict(head["latency_ms"]["p99"] <= TARGETS["ros_p99_ms"])}
+  by {head["latency_ms"]["p99"] - TARGETS["ros_p99_ms"]:.2f} ms as shipped
+  ({head["latency_ms"]["p99"] / TARGETS["ros_p99_ms"]:.1f}x), by
+  {best["latency_ms"]["p99"] - TARGETS["ros_p99_ms"]:.2f} ms in the best design; no late
+  period in {head["duration_s"]:g} s: missed, {100 * head["late"] / head["periods"]:.1f} % of
+  periods late as shipped, {100 * best["late"] / best["periods"]:.1f} % at best.** Two
+  processes as shipped now
+  (EventsExecutor): {lat(head)}; with the SingleThreadedExecutor of before:
+  {lat(loop["single"])}. Best design here, {best["config"]}: {lat(best)}. The machine sets
+  the floor: a bare Python loop sleeping 1 ms wakes more than 0.5 ms late {sl["over_0.5ms"]}
+  times in {sl["periods"]} (p99 {sl["p99_ms"]:.2f} ms, max {sl["max_ms"]:.0f} ms), and a
+  busy loop loses its CPU for more than 0.5 ms
+  {" and ".join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in stalls)} times a second
+  (longest {" and ".join(f'{x["longest_ms"]:.0f}' for x in stalls)} ms; the VM's host,
+  invisible as steal time). Even the plant's 1 kHz timer misses ticks
+  ({head["periods"]} periods counted of {expected:.0f}). {gc_text} The work per tick is
+  small beside that: controller callback p50 {cb["controller"]["p50"]:.0f} us, plant tick
+  {cb["plant_tick"]["p50"]:.0f} us, torque callback {cb["plant_torque"]["p50"]:.0f} us
+  (called directly); the rest of the {head["latency_ms"]["p50"]:.2f} ms p50 is two DDS hops
+  and four thread wake-ups (one process, where Fast DDS delivers in the publishing thread:
+  {loop["combined_events"]["latency_ms"]["p50"]:.2f} ms). What would close it: real or
+  isolated cores (an RT kernel; not a VM), the controller in the drive's process with the
+  EventsExecutor (combined_events), or the 1 kHz path in C++ with Python for trajectories
+  and gains.
+* **Lockstep over ROS >= 3x real time:
+  {verdict(lock[1]["realtime_factor"] >= TARGETS["lockstep_rtf"])}**
+  with {lock[0]}: {lock[1]["realtime_factor"]:.2f}x
+  ({", ".join(f'{k} {v["realtime_factor"]:.2f}x' for k, v in m["lockstep"].items())}).
+  Two processes pay two DDS hops and wake-ups per tick; one process with the
+  SingleThreadedExecutor pays a wait-set rebuild per callback. ``fj-sim`` (one process,
+  SingleThreadedExecutor; ``bringup.py`` is not a file of this issue) gets the
+  combined_events figure by passing ``executor=EventsExecutor(context=...)`` to
+  ``spin_until_stopped``.
+* **Offline >= 200x real time, 6 joints: missed,
+  {TARGETS["offline_rtf"] / off:.0f}x short.**
+  {off:.1f}x ({offp:.1f}x before this issue), i.e. ~{1e3 / off:.0f} us per tick for the
+  controller and four exact plant substeps. 200x is met only by batching: the sec. 4.1
+  grid as one batch runs
+  {h["offline_batched_joint_s_per_s"]:.0f} joint-seconds per second. Why: a tick makes
+  ~50 numpy calls in the controller and ~35 in the plant (per substep: friction ramp,
+  input, ``einsum``), ~0.4 us each whatever the number of joints; 200x leaves 5 us per
+  tick. Merging the four substeps into one period matrix (friction per substep only near
+  zero speed) is exact in arithmetic but not in rounding, and rounding alone moves the
+  results: summing the plant's 4x4 product in another order (nothing else changed) moved
+  592 cells of ``joint_step.csv`` by up to 23 % (residual, overshoot: limit cycles of
+  encoder counts). What would close it: compiled code for the loop (numba, not a
+  dependency here, or a C extension; its bits would need the same check), or batching.
+  cProfile of the 6-joint loop, by own time:
+
+```
+{m["profile"]}
+```
+'''
+
+
+def _cpu(r: dict) -> str:
+    return 'CPU ' + ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
+
+
+CHANGES = '''## What changed for performance (results unchanged, bit for bit)
+
+* ``JointController.step``: the same operations in the same order, minus work that cannot
+  change a bit: coefficient products precomputed where the formula evaluates them first
+  (``(1 - m) r``, ``J_m r``, ``-limit``, the columns of k); ``np.clip`` replaced by
+  ``minimum(maximum())``; the anti-windup and fault branches only when a torque saturates
+  or is non-finite; and, when no joint uses robust_ff (``feedforward = 0``), the tracking
+  terms that are multiplied by zero left out (guarded: a non-finite reference or estimate
+  takes the full path, where ``0 x inf`` faults the joint as before). The derived numbers
+  are rebuilt when any design array changes (in place or replaced; one identity check and
+  one memcmp per tick).
+* ``JointPlant.step``: ``np.clip`` -> ``minimum(maximum())``, ``nan_to_num`` only when a
+  torque is not finite.
+* ``Servo``: cheaper finiteness checks (a finite sum settles it), ``sanitise_torque`` and
+  the state table without ``np.clip``/``column_stack`` overhead.
+* Nodes: controller and plant ``main()`` spin the EventsExecutor (via
+  ``spin_until_stopped``'s ``spin_once`` loop: idle ~2 % of a core; its blocking
+  ``spin()`` takes 100 %, see the idle rows); the plant publishes the encoders before the
+  link state; steady time from ``time.monotonic`` (the same CLOCK_MONOTONIC) instead of
+  building an rclpy ``Time``.
+
+Proof: every ``make bench`` asserts, before timing, that today's controller and plant steps
+give the same bits as the previous ones (``bench.reference_step``) over 2,000 closed-loop
+ticks, 1 and 6 joints, both modes. When the changes were made, ``fj-experiment joint-step``
+(``joint_step.csv``) and ``fj-sim joint-step`` (``joint_step_ros.csv``) were byte-identical
+to runs with the previous files, and the test suite passed;
+``test/test_joint_controller_paths.py`` pins that a joint's bits (and faults on non-finite
+input) do not depend on which path its batch takes, and that edited design arrays are used.
+'''
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--ros-seconds', type=float, default=60.0,
+                        help='duration of each real-time ROS loop run [s] (default 60)')
+    args = parser.parse_args(argv)
+    m = measure(args.ros_seconds)
+    text = table(m)
+    h = headline(m)
+    print(text)
+    print(f'\n(bench took {m["wall_s"]:.0f} s)')
+    (HERE / 'RESULTS.md').write_text(
+        f'# Benchmark results\n\nCommand: `make bench` ({args.ros_seconds:g} s per real-time '
+        f'ROS loop run; took {m["wall_s"]:.0f} s)\n\nMachine: {machine_text(m)}\n\n{text}\n\n'
+        f'{analysis(m, h)}\n{CHANGES}')
+    (HERE / 'results.json').write_text(json.dumps(h, indent=2) + '\n')
     return 0
 
 

@@ -14,6 +14,7 @@ approximation is friction held over ``h``.
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -65,12 +66,15 @@ class JointPlant:
 
     def step(self, torque: np.ndarray) -> None:
         """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period."""
-        tau = np.clip(np.nan_to_num(np.asarray(torque, dtype=float)), -self.limit, self.limit)
+        tau = np.asarray(torque, dtype=float)
+        if not math.isfinite(tau.sum()):   # a finite sum: nothing to replace
+            tau = np.nan_to_num(tau)
+        tau = np.minimum(np.maximum(tau, -self.limit), self.limit)   # np.clip, cheaper
         self.applied_torque = tau
         x = self.x
         for _ in range(self.substeps):
-            friction = self.friction * np.clip(x[:, 1] / FRICTION_SMOOTHING, -1.0, 1.0)
-            u = tau - friction
+            ramp = np.minimum(np.maximum(x[:, 1] / FRICTION_SMOOTHING, -1.0), 1.0)
+            u = tau - self.friction * ramp
             x = np.einsum('nij,nj->ni', self.phi, x) + self.gam * u[:, None]
         self.x = x
         self.time += self.period

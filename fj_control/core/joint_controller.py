@@ -27,6 +27,8 @@ link reference::
 """
 from __future__ import annotations
 
+import math
+import operator
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -75,12 +77,70 @@ def design_joint(joint: JointParams, controller: ControllerParams,
                        feedback=fb.k, period=controller.period, slope=controller.slope)
 
 
+#: The per-joint design arrays of :class:`JointController` a tick reads, with their
+#: trailing shapes.
+DESIGN_FIELDS = (('phi', (5, 5)), ('gamma', (5,)), ('obs_gain', (5,)), ('k', (5,)), ('r', ()),
+                 ('stiffness', ()), ('inertia', ()), ('damping', ()), ('motor_inertia', ()),
+                 ('motor_damping', ()), ('spring_damping', ()), ('feedforward', ()),
+                 ('disturbance', ()), ('slope', ()), ('modification', ()), ('robust_gain', ()),
+                 ('limit', ()))
+_get_design = operator.attrgetter(*(name for name, _ in DESIGN_FIELDS))
+
+
+class _Derived:
+    """Numbers derived from a controller's design arrays, and a cheap check they still hold.
+
+    The design arrays are copied into one buffer and the controller's attributes rebound
+    to views of it, so a change in place (``ctrl.k[0, 1] = ...``) shows in the buffer and
+    a new array (``ctrl.slope = ...``) breaks the identity; :meth:`current` sees either in
+    about a microsecond. Every derived number is computed exactly as the step's formulas
+    would compute it (left to right), so using it changes no result.
+    """
+
+    def __init__(self, ctrl: 'JointController'):
+        n = ctrl.n
+        widths = [int(np.prod(shape)) for _, shape in DESIGN_FIELDS]
+        self.buffer = np.empty((n, sum(widths)))
+        views, col = [], 0
+        for (name, shape), width in zip(DESIGN_FIELDS, widths):
+            value = np.broadcast_to(np.asarray(getattr(ctrl, name), dtype=float), (n,) + shape)
+            view = self.buffer[:, col:col + width].reshape((n,) + shape)
+            view[...] = value
+            setattr(ctrl, name, view)
+            views.append(view)
+            col += width
+        self.views = tuple(views)
+        self.snapshot = self.buffer.tobytes()
+        r, m, ff = ctrl.r, ctrl.modification, ctrl.feedforward
+        self.k = tuple(ctrl.k[:, i].copy() for i in range(5))
+        self.reference_gain = (1.0 - m) * r                    # of (1 - m) r th_d
+        self.motor_inertia_r = ctrl.motor_inertia * r          # of J_m r a_d
+        self.lower = -ctrl.limit
+        # structure of the batch: which multiplications by exactly 0 or 1 can be skipped
+        finite = all(np.isfinite(view).all() for (name, _), view in zip(DESIGN_FIELDS, views)
+                     if name != 'limit')          # an infinite limit is fine (no limit)
+        self.plain = not ff.any() and finite
+        self.tracking = bool((ff == 1.0).all())
+        self.modified = bool((m == 1.0).all())
+        self.conventional = not m.any()
+
+    def current(self, ctrl: 'JointController') -> bool:
+        """Whether the design arrays still hold the numbers these were derived from."""
+        return not any(map(operator.is_not, _get_design(ctrl), self.views)) \
+            and self.buffer.tobytes() == self.snapshot
+
+
 class JointController:
     """Observer + state feedback + input modification for N joints at once.
 
     ``step`` takes the measured motor angles and the link reference at this tick and
     returns the motor torques; it never returns NaN or a torque beyond the limit
     (a non-finite result zeroes that joint's torque and sets ``fault``).
+
+    The per-joint design arrays (``DESIGN_FIELDS``: ``phi``, ``k``, ``r``, ...,
+    ``modification``, ``robust_gain``, ``feedforward``, ``slope``, ``limit``) may be changed
+    in place or replaced at any time; the next ``step`` uses the new numbers. (From then on
+    they are views of one buffer: an array assigned to one is copied, not aliased.)
     """
 
     def __init__(self, designs: Sequence[JointDesign], modification: Sequence[float],
@@ -106,6 +166,7 @@ class JointController:
         self.robust_gain = np.asarray(robust_gain, dtype=float)
         self.fault = np.zeros(self.n, dtype=bool)
         self.reset(np.zeros(self.n))
+        self._derived = _Derived(self)
 
     def set_robust_gain(self, gain: np.ndarray) -> None:
         """Replace the robust gains k (all joints at once)."""
@@ -155,41 +216,111 @@ class JointController:
         position, velocity, acceleration (and jerk, used by ``robust_ff`` only);
         ``torque_offset`` is added before the limit (e.g. gravity compensation ``g(q_d)/r``);
         the observer is fed the clipped torque minus the offset.
+
+        Cost (numpy calls dominate at small N): a batch without ``robust_ff`` joints takes
+        :meth:`_plain_tick`, which leaves out the tracking terms (multiplied by
+        ``feedforward = 0``); everything else :meth:`_full_tick`. Both give the same
+        floating-point numbers as the formulas in the module docstring.
         """
-        # 1. observer: predict with the applied torque, correct with the encoder angle
+        derived = self._derived
+        if not derived.current(self):
+            derived = self._derived = _Derived(self)
+        if derived.plain:
+            out = self._plain_tick(derived, motor_angle, ref_position, ref_velocity,
+                                   ref_acceleration, ref_jerk, torque_offset)
+            if out is not None:
+                return out
+        return self._full_tick(derived, motor_angle, ref_position, ref_velocity,
+                               ref_acceleration, ref_jerk, torque_offset)
+
+    def _observe(self, motor_angle):
+        """Step 1: predict with the applied torque, correct with the encoder angle."""
         pred = np.einsum('nij,nj->ni', self.phi, self.x_hat) + self.gamma * self.torque[:, None]
         pred += self.obs_gain * (motor_angle - pred[:, 0])[:, None]
-        self.x_hat = pred
         theta_l = pred[:, 0] / self.r - pred[:, 2]
+        return pred, theta_l
+
+    def _full_tick(self, derived, motor_angle, ref_position, ref_velocity, ref_acceleration,
+                   ref_jerk, torque_offset):
+        """Steps 1-3 as written (the general case: any mix of methods in the batch)."""
+        pred, theta_l = self._observe(motor_angle)
         # 2. motor reference
         theta_f, s = modified_reference(theta_l, pred[:, 3], ref_position, ref_velocity,
                                         ref_acceleration, self.r, self.stiffness, self.inertia,
                                         self.damping, self.slope, self.robust_gain)
-        m = self.modification
-        theta_mr = m * theta_f + (1.0 - m) * self.r * ref_position
-        self.theta_f, self.s = theta_mr, s
+        theta_mr = self.modification * theta_f + derived.reference_gain * ref_position
         # 3. state feedback with integral action (tracking form when feedforward = 1)
-        k, ff = self.k, self.feedforward
+        k, ff = derived.k, self.feedforward
         ths_ref = (self.inertia * ref_acceleration + self.damping * ref_velocity) / self.stiffness
         ws_ref = (self.inertia * ref_jerk + self.damping * ref_acceleration) / self.stiffness
         wm_ref = self.r * (ref_velocity + ws_ref)
-        tau_ff = (self.motor_inertia * self.r * ref_acceleration + self.motor_damping * wm_ref
+        tau_ff = (derived.motor_inertia_r * ref_acceleration + self.motor_damping * wm_ref
                   + (self.stiffness * ths_ref + self.spring_damping * ws_ref) / self.r)
-        position_ref = self.theta_m0 + ff * (theta_mr - self.theta_m0)
         tau_ff = tau_ff - self.disturbance * pred[:, 4]   # cancel the estimated disturbance
-        tau = ff * tau_ff - (k[:, 0] * self.iota + k[:, 1] * (motor_angle - position_ref)
-                             + k[:, 2] * (pred[:, 1] - ff * wm_ref)
-                             + k[:, 3] * (pred[:, 2] - ff * ths_ref)
-                             + k[:, 4] * (pred[:, 3] - ff * ref_velocity))
+        if derived.tracking:        # feedforward = 1 everywhere: 1.0 * x == x, exactly
+            position_ref = self.theta_m0 + (theta_mr - self.theta_m0)
+            tau = tau_ff - (k[0] * self.iota + k[1] * (motor_angle - position_ref)
+                            + k[2] * (pred[:, 1] - wm_ref)
+                            + k[3] * (pred[:, 2] - ths_ref)
+                            + k[4] * (pred[:, 3] - ref_velocity))
+        else:
+            position_ref = self.theta_m0 + ff * (theta_mr - self.theta_m0)
+            tau = ff * tau_ff - (k[0] * self.iota + k[1] * (motor_angle - position_ref)
+                                 + k[2] * (pred[:, 1] - ff * wm_ref)
+                                 + k[3] * (pred[:, 2] - ff * ths_ref)
+                                 + k[4] * (pred[:, 3] - ff * ref_velocity))
+        return self._finish(pred, theta_mr, s, tau, motor_angle, torque_offset)
+
+    def _plain_tick(self, derived, motor_angle, ref_position, ref_velocity, ref_acceleration,
+                    ref_jerk, torque_offset):
+        """Steps 1-3 when ``feedforward`` is 0 for every joint; None to take the full tick.
+
+        Then ``position_ref = th_m0 + 0 (th_mr - th_m0)`` is ``th_m0`` and every tracking
+        term is ``0 x = 0``, so they are left out and the numbers are those of
+        :meth:`_full_tick` (up to the sign of a zero) -- provided the left-out terms are
+        finite (``0 x inf`` would be NaN there and fault the joint). That is checked on
+        their inputs: a non-finite reference, estimate or motor reference sends the tick
+        to :meth:`_full_tick`, as do non-finite design numbers (see ``_Derived.plain``).
+        (Finite inputs so large that the tracking terms overflow, |values| ~ 1e300, are
+        not caught.)
+        """
+        pred, theta_l = self._observe(motor_angle)
+        theta_f, s = modified_reference(theta_l, pred[:, 3], ref_position, ref_velocity,
+                                        ref_acceleration, self.r, self.stiffness, self.inertia,
+                                        self.damping, self.slope, self.robust_gain)
+        if derived.modified:        # 1 th_f + 0 th_d == th_f
+            theta_mr = theta_f
+        elif derived.conventional:  # 0 th_f + r th_d == r th_d
+            theta_mr = derived.reference_gain * ref_position
+        else:
+            theta_mr = self.modification * theta_f + derived.reference_gain * ref_position
+        theta_m0 = self.theta_m0
+        # every value that a left-out term (or a skipped 0 x th_f, 0 x th_d) multiplies by 0
+        left_out = (theta_f + ref_position + (theta_mr - theta_m0) + ref_velocity
+                    + ref_acceleration + ref_jerk + pred[:, 4])
+        if not math.isfinite(left_out.sum()):
+            return None
+        k = derived.k
+        tau = 0.0 - (k[0] * self.iota + k[1] * (motor_angle - theta_m0) + k[2] * pred[:, 1]
+                     + k[3] * pred[:, 2] + k[4] * pred[:, 3])
+        return self._finish(pred, theta_mr, s, tau, motor_angle, torque_offset)
+
+    def _finish(self, pred, theta_mr, s, tau, motor_angle, torque_offset):
+        """Torque limit, anti-windup, fault; stores the tick's state; returns the torques."""
+        self.x_hat = pred
+        self.theta_f, self.s = theta_mr, s
         tau = tau + torque_offset
-        clipped = np.clip(tau, -self.limit, self.limit)
+        clipped = np.minimum(np.maximum(tau, self._derived.lower), self.limit)   # np.clip(...)
         increment = self.period * (theta_mr - motor_angle)
         # anti-windup: integrate only when unsaturated or when it pulls out of saturation
         # (-k_iota * increment has the sign of the torque change it causes)
-        winding = (clipped != tau) & (np.sign(-k[:, 0] * increment) == np.sign(tau))
-        self.iota = self.iota + np.where(winding, 0.0, increment)
-        bad = ~np.isfinite(clipped)
-        if bad.any():
+        saturated = clipped != tau
+        if saturated.any():
+            winding = saturated & (np.sign(-self.k[:, 0] * increment) == np.sign(tau))
+            increment = np.where(winding, 0.0, increment)
+        self.iota = self.iota + increment
+        if not math.isfinite(clipped.sum()):   # a finite sum: every torque is finite
+            bad = ~np.isfinite(clipped)
             self.fault |= bad
             clipped = np.where(bad, 0.0, clipped)
         # the observer's model has no load torque: it sees the torque net of the offset that

@@ -212,7 +212,6 @@ class TrajectoryHandler:
                 except TrajectoryError as exc:   # validated on submit; kept for safety
                     self.activation_errors.append(str(exc))
         self.last_tick_ns = t_ns
-        zero = np.zeros(self.n)
         if self._active is not None:
             tau = (t_ns - self._active_start_ns) / NS_PER_S
             if self._active.is_done(tau):
@@ -221,6 +220,7 @@ class TrajectoryHandler:
             else:
                 p, v, a = self._active.sample(tau)
                 return ReferenceSample(p, v, a, self._active.jerk(tau))
+        zero = np.zeros(self.n)
         return ReferenceSample(self._hold.copy(), zero, zero.copy(), zero.copy())
 
 
@@ -278,12 +278,20 @@ class Watchdog:
         return ''
 
 
+def _all_finite(values: np.ndarray) -> bool:
+    """``np.isfinite(values).all()``, cheaper: a finite sum settles it (an overflow checks)."""
+    return math.isfinite(values.sum()) or bool(np.isfinite(values).all())
+
+
 def sanitise_torque(torque, limit) -> tuple[np.ndarray, np.ndarray]:
     """``(torque, bad)``: non-finite entries zeroed (``bad`` marks them), clipped to +-limit."""
     torque = np.asarray(torque, dtype=float)
-    bad = ~np.isfinite(torque)
-    clean = np.clip(np.where(bad, 0.0, torque), -limit, limit)
-    return clean, bad
+    if math.isfinite(torque.sum()):     # a finite sum: every entry is finite (the usual case)
+        bad = np.zeros(torque.shape, dtype=bool)
+    else:
+        bad = ~np.isfinite(torque)
+        torque = np.where(bad, 0.0, torque)
+    return np.minimum(np.maximum(torque, -limit), limit), bad   # np.clip, without its overhead
 
 
 # -------------------------------------------------------------------- schedules ---
@@ -702,8 +710,11 @@ class Servo:
             velocity = np.zeros(self.n)
         else:
             position, velocity = ref.position, ref.velocity
-        return np.column_stack([position, velocity, c.theta_f, c.link_angle, c.link_velocity,
-                                c.s, torque])
+        columns = (position, velocity, c.theta_f, c.link_angle, c.link_velocity, c.s, torque)
+        state = np.empty((self.n, len(columns)))     # as np.column_stack, with less overhead
+        for i, column in enumerate(columns):
+            state[:, i] = column
+        return state
 
     def on_encoder(self, stamp_ns: int, motor_angle, now: float) -> tuple[TickOutput | None, str]:
         """One control step for the encoder sample ``motor_angle`` (N,) stamped ``stamp_ns``.
@@ -715,7 +726,7 @@ class Servo:
         """
         stamp_ns = int(stamp_ns)
         angle = np.asarray(motor_angle, dtype=float)
-        if angle.shape != (self.n,) or not np.all(np.isfinite(angle)):
+        if angle.shape != (self.n,) or not _all_finite(angle):
             self.counters['dropped'] += 1
             return None, f'encoder sample must be {self.n} finite angles, got {angle!r}'
         self._received = (float(now), angle.copy())

@@ -11,12 +11,15 @@ and back. The watchdog timer runs on a steady clock (see the servo module: in lo
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -28,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from fj_control.core.servo import MODES, GainUpdate, Servo, ServoSettings, Watchdog
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes import (LIVE_RANGES, declare_robot, descriptor,
-                              spin_until_stopped, steady_seconds, stop_on_signals)
+                              spin_until_stopped, stop_on_signals)
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_state,
                                 fill_labelled, joint_state_to_arrays, make_diagnostic,
@@ -104,7 +107,9 @@ class ControllerNode(Node):
     # --- helpers ----------------------------------------------------------------------
 
     def _now(self) -> float:
-        return steady_seconds(self._steady)
+        """Steady time [s]: ``time.monotonic`` is the CLOCK_MONOTONIC that the node's STEADY_TIME
+        clock (and so the watchdog timer) reads, without building an rclpy Time (~2 us)."""
+        return time.monotonic()
 
     def _start_watchdog_timer(self) -> None:
         if self._watchdog_timer is not None:
@@ -248,7 +253,10 @@ def main(args=None):
         rclpy.try_shutdown()
         raise
     try:
-        spin_until_stopped(stop, node)
+        # the 1 kHz loop: EventsExecutor takes about half the CPU of the SingleThreadedExecutor
+        # and far fewer late periods (bench/RESULTS.md); spin_until_stopped spins it by
+        # spin_once with a timeout, which idles at ~2 % (its blocking spin() keeps a core busy)
+        spin_until_stopped(stop, node, executor=EventsExecutor(context=node.context))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -10,7 +10,7 @@ are live parameters (arrays: [] = default, one value = every joint, or one per j
 
 Two modes (``sim_mode``, read-only):
 
-* ``lockstep``: tick k is ``/clock`` t_k, then LINK_STATE_TRUE and MOTOR_ENCODERS stamped
+* ``lockstep``: tick k is ``/clock`` t_k, then MOTOR_ENCODERS and LINK_STATE_TRUE stamped
   t_k = k T. When the TORQUE_COMMAND stamped t_k arrives, the plant advances one period
   with it and publishes tick k + 1. A torque with another stamp is ignored (counted).
   Nothing depends on the machine's speed: the sequence of states is deterministic. The
@@ -24,6 +24,7 @@ Two modes (``sim_mode``, read-only):
 """
 from __future__ import annotations
 
+import time
 from typing import Sequence
 
 import numpy as np
@@ -32,6 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -40,8 +42,7 @@ from sensor_msgs.msg import JointState
 
 from fj_control.core.params import JointParams
 from fj_control.core.servo import NS_PER_S, per_joint, validate_per_joint
-from fj_control.nodes import (declare_robot, descriptor, spin_until_stopped, steady_seconds,
-                              stop_on_signals)
+from fj_control.nodes import declare_robot, descriptor, spin_until_stopped, stop_on_signals
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays, make_clock,
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
@@ -178,12 +179,13 @@ class PlantNode(Node):
         p = self.plant
         if self.sim_mode == 'lockstep':
             self._clock_pub.publish(make_clock(stamp))
-        self._link_pub.publish(fill_joint_state(self._link_msg, stamp, position=p.link_angle,
-                                                velocity=p.link_velocity))
+        # the encoders first: the controller's tick starts while the link state goes out
         self._encoder_pub.publish(fill_joint_state(self._encoder_msg, stamp,
                                                    position=p.measured_motor_angle,
                                                    velocity=p.motor_velocity))
-        self._last_publish = steady_seconds(self._steady)
+        self._link_pub.publish(fill_joint_state(self._link_msg, stamp, position=p.link_angle,
+                                                velocity=p.link_velocity))
+        self._last_publish = time.monotonic()   # = steady_seconds(self._steady), cheaper
 
     @property
     def encoders_subscribed(self) -> bool:
@@ -203,7 +205,7 @@ class PlantNode(Node):
                 self.start()
             return
         if self.resend_timeout > 0 and \
-                steady_seconds(self._steady) - self._last_publish > self.resend_timeout:
+                time.monotonic() - self._last_publish > self.resend_timeout:
             self.counters['resends'] += 1
             self._publish_tick()
 
@@ -259,7 +261,10 @@ def main(args=None):
         rclpy.try_shutdown()
         raise
     try:
-        spin_until_stopped(stop, node)
+        # the 1 kHz loop: EventsExecutor takes about half the CPU of the SingleThreadedExecutor
+        # and far fewer late periods (bench/RESULTS.md); spin_until_stopped spins it by
+        # spin_once with a timeout, which idles at ~2 % (its blocking spin() keeps a core busy)
+        spin_until_stopped(stop, node, executor=EventsExecutor(context=node.context))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -1,0 +1,92 @@
+"""Offline simulation speed (no ROS): simulated seconds per wall second.
+
+* **6 joints**: ``JointController`` (mode robust) on ``JointPlant`` (4 exact substeps,
+  friction, quantisation) following a slow sine, one tick at a time as a robot's
+  controller would run; today's steps beside the steps of before the benchmark issue.
+* **batched sec. 4.1**: the joint-step grid of ``fj-experiment`` (every pose, corner and
+  method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
+  seconds per wall second.
+* a cProfile summary of the 6-joint loop (where the time goes).
+"""
+from __future__ import annotations
+
+import cProfile
+import io
+import pstats
+import time
+
+import numpy as np
+
+from fj_control import experiment as ex
+from fj_control.core.params import RobotConfig, load_robot
+from fj_plant_sim.joint_plant import JointPlant
+
+from .core_step import make_controller, sine_inputs
+from .reference_step import previous_controller_step, previous_plant_step
+
+
+def _loop(ctrl_step, plant_step, plant, inputs) -> float:
+    t0 = time.perf_counter()
+    for p, v, a, j in inputs:
+        plant_step(ctrl_step(plant.measured_motor_angle, p, v, a, j))
+    return time.perf_counter() - t0
+
+
+def offline(robot: RobotConfig | None = None, seconds: float = 2.0, repeats: int = 3) -> dict:
+    """Real-time factor of the 6-joint loop, today's and previous steps, per repeat."""
+    robot = robot or load_robot()
+    period = robot.controller.period
+    n = len(robot.joints)
+    inputs = sine_inputs(n, int(round(seconds / period)), period)
+    out = {'today': [], 'previous': []}
+    for _ in range(repeats):
+        ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+        out['today'].append(seconds / _loop(ctrl.step, plant.step, plant, inputs))
+        ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+        out['previous'].append(seconds / _loop(
+            lambda *a: previous_controller_step(ctrl, *a),
+            lambda tau: previous_plant_step(plant, tau), plant, inputs))
+    return out
+
+
+def profile(robot: RobotConfig | None = None, seconds: float = 1.0, top: int = 8) -> str:
+    """cProfile of the 6-joint loop: the ``top`` entries by own time, as text."""
+    robot = robot or load_robot()
+    period = robot.controller.period
+    n = len(robot.joints)
+    inputs = sine_inputs(n, int(round(seconds / period)), period)
+    ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+    prof = cProfile.Profile()
+    prof.enable()
+    _loop(ctrl.step, plant.step, plant, inputs)
+    prof.disable()
+    stream = io.StringIO()
+    pstats.Stats(prof, stream=stream).sort_stats('tottime').print_stats(top)
+    lines = [line for line in stream.getvalue().splitlines() if line.strip()]
+    start = next(i for i, line in enumerate(lines) if line.lstrip().startswith('ncalls'))
+    head = [line for line in lines[:start] if 'function calls' in line]
+    return '\n'.join(head + lines[start:start + top + 1]).replace('/work/main/', '')
+
+
+def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:
+    """The sec. 4.1 grid as one batch: cases, simulated seconds, wall seconds per repeat."""
+    robot = robot or load_robot()
+    joint, controller = robot.joints[0], robot.controller
+    ref = ex.axis_reference(joint, controller.period, ex.DEFAULT_JERK)
+    gains = ex.GainBook(joint, controller)
+    cases = ex.grid()
+    ex.simulate(cases[:8], joint, controller, gains, ref)   # designs and gains cached
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ex.simulate(cases, joint, controller, gains, ref)
+        walls.append(time.perf_counter() - t0)
+    sim = len(ref.t) * controller.period
+    return {'cases': len(cases), 'sim_s': sim, 'wall_s': walls,
+            'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls]}
+
+
+if __name__ == '__main__':
+    print(offline())
+    print(batched())
+    print(profile())
