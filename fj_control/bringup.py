@@ -26,6 +26,7 @@ from typing import Callable, Sequence  # noqa: E402
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
@@ -167,7 +168,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
     context = rclpy.Context()
     rclpy.init(context=context)
     nodes = []
-    executor = SingleThreadedExecutor(context=context)
+    executor = EventsExecutor(context=context)   # 2.5x the lockstep rate of SingleThreaded (bench)
     try:
         controller_params = [Parameter('watchdog_periods', value=round(
             LOCKSTEP_WATCHDOG_S / robot.controller.period))]
