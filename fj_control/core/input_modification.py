@@ -15,8 +15,6 @@ All inputs are arrays of shape (N,) (one entry per joint); so are the outputs.
 """
 from __future__ import annotations
 
-import numpy as np
-
 
 def modified_reference(link_angle, link_velocity, ref_position, ref_velocity, ref_acceleration,
                        gear_ratio, stiffness, link_inertia, link_damping, slope, robust_gain):

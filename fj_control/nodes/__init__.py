@@ -219,3 +219,36 @@ def spin_until_stopped(stop: threading.Event, *nodes: Node, executor=None) -> No
             executor.spin_once(timeout_sec=0.1)
     finally:
         executor.shutdown(timeout_sec=1.0)
+
+
+def run_node(node_class, args=None, events: bool = False) -> None:
+    """The Jazzy ``main()`` idiom for one node, with the signal handling of this module.
+
+    ``rclpy.init``; build the node (on failure shut down and re-raise, never destroying a
+    node that was not made); spin until SIGINT/SIGTERM or shutdown; ``finally``
+    ``destroy_node`` and ``try_shutdown``. ``events`` spins an EventsExecutor (the 1 kHz
+    nodes: about half the CPU of the SingleThreadedExecutor and far fewer late periods,
+    bench/RESULTS.md; spun by ``spin_once`` with a timeout, which idles at ~2 % where its
+    blocking ``spin()`` keeps a core busy).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    stop = stop_on_signals()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = node_class()
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    try:
+        executor = None
+        if events:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor(context=node.context)
+        spin_until_stopped(stop, node, executor=executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -39,14 +39,11 @@ from typing import Callable, Mapping
 
 import can
 import numpy as np
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -54,8 +51,8 @@ from std_srvs.srv import Trigger
 from fj_control.can.bridge_core import BUS, BRIDGE, BridgeCore, BringUpError, Diagnostic, Level
 from fj_control.can.settings import SYNC_MODES, VIRTUAL, BridgeSettings, ManualClock, \
     bridge_settings
-from fj_control.nodes import (default_robot_file, descriptor, spin_until_stopped, steady_seconds,
-                              stop_on_signals)
+from fj_control.nodes import (default_robot_file, descriptor, steady_seconds,
+                              run_node)
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays, make_clock,
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
@@ -523,20 +520,7 @@ class CanBridgeNode(Node):
 
 
 def main(args=None):
-    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = CanBridgeNode()
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        spin_until_stopped(stop, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(CanBridgeNode, args)
 
 
 if __name__ == '__main__':

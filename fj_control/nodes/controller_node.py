@@ -14,15 +14,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -31,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 from fj_control.core.servo import MODES, GainUpdate, Servo, ServoSettings, Watchdog
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes import (LIVE_RANGES, declare_robot, descriptor,
-                              spin_until_stopped, stop_on_signals)
+                              run_node)
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_state,
                                 fill_labelled, joint_state_to_arrays, make_diagnostic,
@@ -245,23 +241,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = ControllerNode()
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        # the 1 kHz loop: EventsExecutor takes about half the CPU of the SingleThreadedExecutor
-        # and far fewer late periods (bench/RESULTS.md); spin_until_stopped spins it by
-        # spin_once with a timeout, which idles at ~2 % (its blocking spin() keeps a core busy)
-        spin_until_stopped(stop, node, executor=EventsExecutor(context=node.context))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ControllerNode, args, events=True)
 
 
 if __name__ == '__main__':

@@ -22,20 +22,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from fj_control.core.servo import (GAIN_TABLE_FIELDS, ScheduleSet, inertia_to_ratio, per_joint,
                                    validate_per_joint)
-from fj_control.nodes import (declare_robot, descriptor, spin_until_stopped,
-                              stop_on_signals)
+from fj_control.nodes import declare_robot, descriptor, run_node
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (ContractError, NameIndex, gains_to_msg, joint_state_to_arrays,
                                 msg_to_load_inertia)
@@ -173,20 +169,7 @@ class GainServerNode(Node):
 
 
 def main(args=None):
-    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = GainServerNode()
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        spin_until_stopped(stop, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(GainServerNode, args)
 
 
 if __name__ == '__main__':

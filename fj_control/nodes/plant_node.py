@@ -28,21 +28,17 @@ import time
 from typing import Sequence
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fj_control.core.params import JointParams
 from fj_control.core.servo import NS_PER_S, per_joint, validate_per_joint
-from fj_control.nodes import declare_robot, descriptor, spin_until_stopped, stop_on_signals
+from fj_control.nodes import declare_robot, descriptor, run_node
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays, make_clock,
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
@@ -253,23 +249,7 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    stop = stop_on_signals()   # instead of rclpy's handler: see fj_control.nodes
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = PlantNode()
-    except BaseException:
-        rclpy.try_shutdown()
-        raise
-    try:
-        # the 1 kHz loop: EventsExecutor takes about half the CPU of the SingleThreadedExecutor
-        # and far fewer late periods (bench/RESULTS.md); spin_until_stopped spins it by
-        # spin_once with a timeout, which idles at ~2 % (its blocking spin() keeps a core busy)
-        spin_until_stopped(stop, node, executor=EventsExecutor(context=node.context))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(PlantNode, args, events=True)
 
 
 if __name__ == '__main__':
