@@ -45,7 +45,7 @@ import pinocchio
 
 from fj_control.core.params import JointParams
 from fj_control.core.robot_model import RobotModel
-from fj_plant_sim.joint_plant import FRICTION_SMOOTHING
+from fj_plant_sim.joint_plant import FRICTION_SMOOTHING, PlantReadings
 
 GRAVITY_AXES = (1, 2)   # axis2 and axis3 (0-based): the axes that carry gravity
 
@@ -66,7 +66,7 @@ def gravity_compensation(model: RobotModel, q, gear_ratio, axes: Sequence[int] |
     return tau
 
 
-class CoupledRobotPlant:
+class CoupledRobotPlant(PlantReadings):
     """Simulated robot; ``step(torque)`` advances one control period for all axes.
 
     Parameters
@@ -209,27 +209,4 @@ class CoupledRobotPlant:
         self.x = np.column_stack([th_m, w_m, q, qd])
         self.time += self.period
 
-    # --- measurements (the JointPlant interface) ----------------------------------------
-
-    @property
-    def motor_angle(self) -> np.ndarray:
-        return self.x[:, 0]
-
-    @property
-    def measured_motor_angle(self) -> np.ndarray:
-        """Encoder reading: the motor angle floored to the encoder count."""
-        if not self.quantise:
-            return self.x[:, 0].copy()
-        return np.floor(self.x[:, 0] / self.step_size) * self.step_size
-
-    @property
-    def motor_velocity(self) -> np.ndarray:
-        return self.x[:, 1]
-
-    @property
-    def link_angle(self) -> np.ndarray:
-        return self.x[:, 2]
-
-    @property
-    def link_velocity(self) -> np.ndarray:
-        return self.x[:, 3]
+    # measurements (motor_angle, measured_motor_angle, ...): PlantReadings, as JointPlant

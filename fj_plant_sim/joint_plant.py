@@ -25,7 +25,38 @@ from fj_control.core.params import JointParams
 FRICTION_SMOOTHING = 1e-3   # [rad/s] motor speed over which Coulomb friction ramps in
 
 
-class JointPlant:
+class PlantReadings:
+    """What a plant shows, from its state rows ``x = [th_m, w_m, th_L, w_L]`` (N, 4).
+
+    Shared by :class:`JointPlant` and the coupled six-axis plant; needs ``x``,
+    ``quantise`` and ``step_size`` (the encoder quantum per joint).
+    """
+
+    @property
+    def motor_angle(self) -> np.ndarray:
+        return self.x[:, 0]
+
+    @property
+    def measured_motor_angle(self) -> np.ndarray:
+        """Encoder reading: the motor angle floored to the encoder count."""
+        if not self.quantise:
+            return self.x[:, 0].copy()
+        return np.floor(self.x[:, 0] / self.step_size) * self.step_size
+
+    @property
+    def motor_velocity(self) -> np.ndarray:
+        return self.x[:, 1]
+
+    @property
+    def link_angle(self) -> np.ndarray:
+        return self.x[:, 2]
+
+    @property
+    def link_velocity(self) -> np.ndarray:
+        return self.x[:, 3]
+
+
+class JointPlant(PlantReadings):
     """Simulated joints; ``step(torque)`` advances one control period for all of them."""
 
     def __init__(self, joints: Sequence[JointParams], period: float = 1e-3, substeps: int = 4,
@@ -78,26 +109,3 @@ class JointPlant:
             x = np.einsum('nij,nj->ni', self.phi, x) + self.gam * u[:, None]
         self.x = x
         self.time += self.period
-
-    @property
-    def motor_angle(self) -> np.ndarray:
-        return self.x[:, 0]
-
-    @property
-    def measured_motor_angle(self) -> np.ndarray:
-        """Encoder reading: the motor angle floored to the encoder count."""
-        if not self.quantise:
-            return self.x[:, 0].copy()
-        return np.floor(self.x[:, 0] / self.step_size) * self.step_size
-
-    @property
-    def motor_velocity(self) -> np.ndarray:
-        return self.x[:, 1]
-
-    @property
-    def link_angle(self) -> np.ndarray:
-        return self.x[:, 2]
-
-    @property
-    def link_velocity(self) -> np.ndarray:
-        return self.x[:, 3]
