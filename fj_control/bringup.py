@@ -154,6 +154,31 @@ def reference_message(names: Sequence[str], ref, start_ns: int) -> JointTrajecto
         ref.acceleration[k, None] * ones, start_time_ns=start_ns)
 
 
+def lockstep_params(robot: RobotConfig, ratios, exact: bool, gains: ex.GainBook,
+                    cache_file: Path | None) -> tuple[list[Parameter], list[Parameter]]:
+    """Controller and gain-server parameters of a lockstep experiment run (one per corner)."""
+    controller_params = [Parameter('watchdog_periods', value=round(
+        LOCKSTEP_WATCHDOG_S / robot.controller.period))]
+    if exact:
+        controller_params.append(Parameter('robust_gain_override', value=[
+            gains.gain('exact', r) for r in ratios]))
+    gain_params = [Parameter('inertia_ratio', value=[float(r) for r in ratios])]
+    if cache_file is not None:
+        gain_params.append(Parameter('cache_file', value=str(cache_file)))
+    return controller_params, gain_params
+
+
+def load_reference(executor, servo, recorder, names, ref, start_ns: int, ratios) -> None:
+    """Wait for the gains of every corner, send the reference trajectory, wait until taken."""
+    want = np.asarray(ratios, dtype=float)
+    spin_until(executor, lambda: servo.gains is not None
+               and np.array_equal(servo.design_ratio, want), 30.0, 'the gains')
+    spin_until(executor, lambda: recorder.trajectory_pub.get_subscription_count() > 0,
+               30.0, 'the controller to subscribe to the trajectory')
+    recorder.trajectory_pub.publish(reference_message(names, ref, start_ns))
+    spin_until(executor, lambda: servo.reference.pending, 30.0, 'the trajectory')
+
+
 def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook,
                cache_file: Path | None = None, timeout: float = 300.0) -> tuple:
     """One method through the ROS nodes in lockstep; returns (link, torque), (steps, N)."""
@@ -170,14 +195,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
     nodes = []
     executor = EventsExecutor(context=context)   # 2.5x the lockstep rate of SingleThreaded (bench)
     try:
-        controller_params = [Parameter('watchdog_periods', value=round(
-            LOCKSTEP_WATCHDOG_S / robot.controller.period))]
-        if exact:
-            controller_params.append(Parameter('robust_gain_override', value=[
-                gains.gain('exact', r) for r in ratios]))
-        gain_params = [Parameter('inertia_ratio', value=[float(r) for r in ratios])]
-        if cache_file is not None:
-            gain_params.append(Parameter('cache_file', value=str(cache_file)))
+        controller_params, gain_params = lockstep_params(robot, ratios, exact, gains, cache_file)
         plant_params = [Parameter('autostart', value=False),
                         Parameter('inertia_ratio', value=[float(c[0]) for c in corners]),
                         Parameter('inertia_error', value=[float(c[1]) for c in corners]),
@@ -190,13 +208,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
         for node in nodes:
             executor.add_node(node)
         servo = controller.servo
-        want = np.asarray(ratios, dtype=float)
-        spin_until(executor, lambda: servo.gains is not None
-                   and np.array_equal(servo.design_ratio, want), 30.0, 'the gains')
-        spin_until(executor, lambda: recorder.trajectory_pub.get_subscription_count() > 0,
-                   30.0, 'the controller to subscribe to the trajectory')
-        recorder.trajectory_pub.publish(reference_message(names, ref, start_ns))
-        spin_until(executor, lambda: servo.reference.pending, 30.0, 'the trajectory')
+        load_reference(executor, servo, recorder, names, ref, start_ns, ratios)
         spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
                    'the controller to subscribe to the encoders')
         plant.start()

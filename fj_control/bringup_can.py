@@ -43,8 +43,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 from fj_control import experiment as ex  # noqa: E402
-from fj_control.bringup import (METHOD_MODES, LOCKSTEP_WATCHDOG_S, ROS_METHODS,  # noqa: E402
-                                START_TICKS, Recorder, config_file, reference_message,
+from fj_control.bringup import (METHOD_MODES, ROS_METHODS, START_TICKS,  # noqa: E402
+                                Recorder, config_file, load_reference, lockstep_params,
                                 spin_until, virtual_robot)
 from fj_control.can import codec  # noqa: E402
 from fj_control.can.bridge_core import JointConfig  # noqa: E402
@@ -272,14 +272,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
     executor = SingleThreadedExecutor(context=context)
     system, nodes = None, []
     try:
-        controller_params = [Parameter('watchdog_periods', value=round(
-            LOCKSTEP_WATCHDOG_S / robot.controller.period))]
-        if exact:
-            controller_params.append(Parameter('robust_gain_override', value=[
-                gains.gain('exact', r) for r in ratios]))
-        gain_params = [Parameter('inertia_ratio', value=[float(r) for r in ratios])]
-        if cache_file is not None:
-            gain_params.append(Parameter('cache_file', value=str(cache_file)))
+        controller_params, gain_params = lockstep_params(robot, ratios, exact, gains, cache_file)
         plant = true_joints(vrobot.joints, ratios, [c[1] for c in corners],
                             [c[2] for c in corners])
         system = make_can_nodes(context, vrobot, 'lockstep', mode, plant, controller_params,
@@ -291,13 +284,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
             executor.add_node(node)
         servo, bridge = system.controller.servo, system.bridge
         (sim,) = system.buses.values()
-        want = np.asarray(ratios, dtype=float)
-        spin_until(executor, lambda: servo.gains is not None
-                   and np.array_equal(servo.design_ratio, want), 30.0, 'the gains')
-        spin_until(executor, lambda: recorder.trajectory_pub.get_subscription_count() > 0,
-                   30.0, 'the controller to subscribe to the trajectory')
-        recorder.trajectory_pub.publish(reference_message(names, ref, start_ns))
-        spin_until(executor, lambda: servo.reference.pending, 30.0, 'the trajectory')
+        load_reference(executor, servo, recorder, names, ref, start_ns, ratios)
         spin_until(executor, lambda: bridge._encoder_pub.get_subscription_count() > 0, 30.0,
                    'the controller to subscribe to the encoders')
         if not bridge.start():
