@@ -227,9 +227,10 @@ def joint_step(out: Path | None, robot: RobotConfig | None = None, methods=METHO
     return rows
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict], columns=CSV_COLUMNS) -> None:
+    """Rows as CSV with ``columns`` (others ignored), floats to 6 significant digits."""
     with open(path, 'w', newline='', encoding='utf-8') as stream:
-        writer = csv.DictWriter(stream, fieldnames=CSV_COLUMNS, extrasaction='ignore')
+        writer = csv.DictWriter(stream, fieldnames=columns, extrasaction='ignore')
         writer.writeheader()
         for row in rows:
             writer.writerow({k: (f'{v:.6g}' if isinstance(v, float) else v) for k, v in row.items()})

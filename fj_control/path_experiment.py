@@ -57,7 +57,6 @@ followed by the tool point (payload centre) with the flange pointing down. Pipel
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import math
 import sys
@@ -75,7 +74,7 @@ from .core.joint_controller import JointController, JointDesign, design_joint
 from .core.params import JointParams, RobotConfig, load_robot
 from .core.robot_model import POSES, RobotModel
 from .core.schedule import GainSchedule
-from .experiment import SETUPS, GainBook, MethodSetup
+from .experiment import SETUPS, GainBook, MethodSetup, write_csv as write_table
 from fj_plant_sim.coupled_plant import GRAVITY_AXES, CoupledRobotPlant
 
 PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff', 'ppi_ff',
@@ -928,11 +927,8 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, 'w', newline='', encoding='utf-8') as stream:
-        writer = csv.DictWriter(stream, fieldnames=CSV_COLUMNS, extrasaction='ignore')
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (f'{v:.6g}' if isinstance(v, float) else v) for k, v in row.items()})
+    """``path.csv``: the issue's four columns."""
+    write_table(path, rows, CSV_COLUMNS)
 
 
 def markdown_table(rows: list[dict]) -> str:
