@@ -3,6 +3,9 @@
 # SI units; link side unless named motor_*. Velocities and limits in rad, rad/s.
 # coulomb_friction (motor side, plant only) and position_limits are this project's
 # choices (not in the axis table): ~0.4 % of peak torque and typical ranges of the class.
+# link_inertia and inertia_range of axes 2-6 follow the rigid-body model urdf/fj165.urdf
+# (M_ii at pose iii; a range containing M_ii over the flange-down workspace at the rated
+# payload), not the data file: docs/robot_model.md, "Achieved inertias", says why.
 /**:
   ros__parameters:
     joints: [axis1, axis2, axis3, axis4, axis5, axis6]
@@ -28,8 +31,8 @@
       stiffness: 4000000.0
       spring_damping: 3000.0
       link_damping: 200.0
-      link_inertia: 1500.0
-      inertia_range: [0.4, 2.0]
+      link_inertia: 755.0  # model M_22 at pose iii (data file: 1500)
+      inertia_range: [0.3, 2.0]  # model 0.339-1.911 (data file: 0.4-2.0)
       torque_limit: 120.0
       coulomb_friction: 0.4
       max_velocity: 1.745329  # 100 deg/s
@@ -43,8 +46,8 @@
       stiffness: 2000000.0
       spring_damping: 1500.0
       link_damping: 100.0
-      link_inertia: 400.0
-      inertia_range: [0.4, 2.0]
+      link_inertia: 474.0  # model M_33 at pose iii (data file: 400)
+      inertia_range: [0.4, 2.0]  # model 0.509-1.129
       torque_limit: 50.0
       coulomb_friction: 0.2
       max_velocity: 1.745329  # 100 deg/s
@@ -58,8 +61,8 @@
       stiffness: 300000.0
       spring_damping: 150.0
       link_damping: 10.0
-      link_inertia: 20.0
-      inertia_range: [0.5, 2.0]
+      link_inertia: 17.6  # model M_44 at pose iii (data file: 20)
+      inertia_range: [0.3, 2.0]  # model 0.333-1.946 (data file: 0.5-2.0)
       torque_limit: 20.0
       coulomb_friction: 0.08
       max_velocity: 3.141593  # 180 deg/s
@@ -73,8 +76,8 @@
       stiffness: 300000.0
       spring_damping: 150.0
       link_damping: 10.0
-      link_inertia: 15.0
-      inertia_range: [0.5, 2.0]
+      link_inertia: 33.8  # model M_55, pose-independent (data file: 15)
+      inertia_range: [0.5, 2.0]  # payload only (model 1.0 at 165 kg)
       torque_limit: 20.0
       coulomb_friction: 0.08
       max_velocity: 3.141593  # 180 deg/s
@@ -88,8 +91,8 @@
       stiffness: 100000.0
       spring_damping: 50.0
       link_damping: 5.0
-      link_inertia: 5.0
-      inertia_range: [0.5, 2.0]
+      link_inertia: 5.14  # model M_66, pose-independent (data file: 5)
+      inertia_range: [0.5, 2.0]  # payload only (model 1.0 at 165 kg)
       torque_limit: 10.0
       coulomb_friction: 0.04
       max_velocity: 4.537856  # 260 deg/s

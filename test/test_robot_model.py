@@ -25,11 +25,6 @@ G = 9.81
 
 
 @pytest.fixture(scope='module')
-def model():
-    return RobotModel()
-
-
-@pytest.fixture(scope='module')
 def config():
     return load_robot()
 
@@ -105,30 +100,47 @@ def test_coriolis_matrix_is_consistent_with_the_mass_matrix(model):
 # --- inertia ratio ---------------------------------------------------------------------------
 
 def test_axis1_inertia_range_matches_the_config(model, config):
-    # Flange-down workspace grid (41 x 41 over axes 2 and 3). Tolerance: min 0.2 +- 0.01,
-    # max 2.0 +- 0.05; achieved 0.198 (pose i, folded) and 1.999 (pose v, full reach).
-    low, high = model.inertia_ratio_range()
-    cfg_low, cfg_high = config.joints[0].inertia_range
-    assert low[0] == pytest.approx(cfg_low, abs=0.01)
-    assert high[0] == pytest.approx(cfg_high, abs=0.05)
+    # Flange-down workspace grid (41 x 41 over axes 2 and 3): M_11 spans 198.0 (pose i,
+    # folded) to 2002.1 kg m^2 (pose v, full reach), the configured 0.2-2.0 x 1000 to 1 %.
+    low, high = model.load_inertia_range()
+    joint = config.joints[0]
+    cfg_low, cfg_high = joint.inertia_range
+    assert low[0] == pytest.approx(cfg_low * joint.link_inertia, rel=0.01)
+    assert high[0] == pytest.approx(cfg_high * joint.link_inertia, rel=0.01)
+    # Poses i and v (not grid points) give the ends in ratio to the model's pose iii.
     assert model.inertia_ratio(POSES['i'])[0] == pytest.approx(cfg_low, abs=0.01)
-    assert model.inertia_ratio(POSES['v'])[0] == pytest.approx(cfg_high, abs=0.05)
-    # The nominal pose iii gives the configured axis-1 link inertia (1000 kg m^2) to 1 %.
-    assert model.nominal_inertia[0] == pytest.approx(config.joints[0].link_inertia, rel=0.01)
+    assert model.inertia_ratio(POSES['v'])[0] == pytest.approx(cfg_high, abs=0.01)
     np.testing.assert_allclose(model.inertia_ratio(POSES['iii']), 1.0, rtol=1e-12)
 
 
-def test_no_axis_exceeds_its_configured_maximum_in_the_workspace(model, config):
-    # Lower ends of axes 2-4 fall below the configured 0.4-0.5 (docs/robot_model.md).
-    _, high = model.inertia_ratio_range()
+def test_model_inertia_lies_inside_the_configured_range(model, config):
+    # What GainSchedule.build covers is inertia_range x link_inertia: every pose of the grid
+    # (rated payload) must be inside it. Axes 2-6 strictly (config follows the model, with
+    # margins, docs/robot_model.md "Achieved inertias"); axis 1 to the 1 % of the test above.
+    low, high = model.load_inertia_range()
     for i, joint in enumerate(config.joints):
-        assert high[i] <= joint.inertia_range[1] + 1e-9, joint.name
+        slack = 0.01 if i == 0 else 0.0
+        cfg_low, cfg_high = (r * joint.link_inertia for r in joint.inertia_range)
+        assert low[i] >= cfg_low * (1 - slack), joint.name
+        assert high[i] <= cfg_high * (1 + slack), joint.name
 
 
-def test_nominal_inertias_as_documented(model):
+def test_axes_5_and_6_do_not_depend_on_the_pose(model):
+    # The payload's distance from axis 5 and its inertia about the flange normal are fixed.
+    low, high = model.load_inertia_range()
+    np.testing.assert_allclose(low[4:], high[4:], rtol=1e-9)
+    np.testing.assert_allclose(low[4:], model.nominal_inertia[4:], rtol=1e-9)
+
+
+def test_nominal_inertias_as_documented(model, config):
     # docs/robot_model.md, "Achieved inertias" (pose iii: axis2 30 deg, axis3 20 deg, q5 40 deg).
     np.testing.assert_allclose(model.nominal_inertia,
                                [1001.5, 755.1, 474.5, 17.59, 33.83, 5.14], rtol=2e-3)
+    # The configured link_inertia is that value: axis 1 to 1 % (masses tuned to 1000),
+    # axes 2-6 rounded to three significant figures (at most 0.11 % off).
+    configured = np.array([j.link_inertia for j in config.joints])
+    assert configured[0] == pytest.approx(model.nominal_inertia[0], rel=0.01)
+    np.testing.assert_allclose(configured[1:], model.nominal_inertia[1:], rtol=1.5e-3)
 
 
 def test_payload_mass_changes_only_the_payload(model):

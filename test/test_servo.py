@@ -342,4 +342,4 @@ def test_per_joint_arrays_and_inertia_ratio():
     assert validate_per_joint([0.5, 1.0], 2, 'r', low=0.0, low_inclusive=False) == ''
     assert '> 0' in validate_per_joint([0.0, 1.0], 2, 'r', low=0.0, low_inclusive=False)
     assert 'finite' in validate_per_joint([math.inf], 2, 'r')
-    assert inertia_to_ratio(TWO.joints, [2000.0, 2.5]).tolist() == [2.0, 0.5]
+    assert inertia_to_ratio(TWO.joints, [2000.0, 0.5 * AXIS6.link_inertia]).tolist() == [2.0, 0.5]

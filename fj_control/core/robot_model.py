@@ -269,12 +269,19 @@ class RobotModel:
                 poses.extend(flange_down(q2, q3) for q3 in np.linspace(low, high, n))
         return np.array(poses)
 
+    def load_inertia_range(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest and largest ``M_ii`` [kg m^2] (each (6,)) over ``poses`` (default the
+        flange-down ``workspace_grid``): what a joint's ``inertia_range`` times its
+        ``link_inertia`` must contain."""
+        poses = self.workspace_grid() if poses is None else np.asarray(poses, dtype=float)
+        inertia = np.array([self.load_inertia(q) for q in poses])
+        return inertia.min(axis=0), inertia.max(axis=0)
+
     def inertia_ratio_range(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
         """Smallest and largest ``inertia_ratio`` (each (6,)) over ``poses`` (default the
         flange-down ``workspace_grid``)."""
-        poses = self.workspace_grid() if poses is None else np.asarray(poses, dtype=float)
-        ratios = np.array([self.inertia_ratio(q) for q in poses])
-        return ratios.min(axis=0), ratios.max(axis=0)
+        low, high = self.load_inertia_range(poses)
+        return low / self.nominal_inertia, high / self.nominal_inertia
 
 
 def plot_axis1_inertia(path: str | Path, model: RobotModel | None = None,
