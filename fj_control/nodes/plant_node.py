@@ -1,12 +1,22 @@
-"""Plant simulator node: ``fj_plant_sim.JointPlant`` behind the controller's topics.
+"""Plant simulator node: a simulated robot behind the controller's topics.
 
-The true joints are the nominal ones (robot parameters) at a pose's load inertia,
-with an error on inertia and stiffness, per joint::
+Two plant models (``plant_model``, read-only):
 
-    true = nominal.at_inertia(inertia_ratio).scaled(1 + inertia_error, 1 + stiffness_error)
+* ``decoupled``: ``fj_plant_sim.JointPlant``, N independent elastic joints. The true joints
+  are the nominal ones (robot parameters) at a load inertia, with an error on inertia and
+  stiffness, per joint::
 
-(``inertia_ratio`` stands for the pose until a pose-dependent model exists). The three
-are live parameters (arrays: [] = default, one value = every joint, or one per joint).
+      true = nominal.at_inertia(inertia_ratio).scaled(1 + inertia_error, 1 + stiffness_error)
+
+  (``inertia_ratio`` stands for the pose). The three are live parameters (arrays: [] =
+  default, one value = every joint, or one per joint).
+* ``coupled``: ``fj_plant_sim.CoupledRobotPlant``, the six axes on the rigid-body model of
+  ``urdf_file`` with ``payload_mass``: ``M(q)``, Coriolis and (``gravity``) ``g(q)``. The
+  joints must be the URDF's ``axis1..axis6`` in order. The inertia is the model's, so
+  ``inertia_ratio`` and ``inertia_error`` must stay at their defaults (1, 0); the true
+  stiffness is ``K (1 + stiffness_error)``, live. With ``preload`` the robot starts in
+  static equilibrium at ``initial_position`` (spring twisted by ``g(q)/K``, held by a motor
+  torque ``g(q)/r``); without, the spring is unloaded and the arm sags from rest.
 
 Two modes (``sim_mode``, read-only):
 
@@ -37,6 +47,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
 from fj_control.core.params import JointParams
+from fj_control.core.robot_model import JOINTS as URDF_JOINTS
+from fj_control.core.robot_model import RobotModel
 from fj_control.core.servo import NS_PER_S, per_joint, validate_per_joint
 from fj_control.nodes import declare_robot, descriptor, run_node
 from fj_msgs_py import qos, topics
@@ -44,9 +56,13 @@ from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arra
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
                                 stamp_to_ns)
 from fj_msgs_py.validate import validate_joint_state
+from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from fj_plant_sim.joint_plant import JointPlant
 
 SIM_MODES = ('lockstep', 'realtime')
+PLANT_MODELS = ('decoupled', 'coupled')
+#: True parameters the coupled model takes from the rigid-body model instead (at default).
+MODEL_INERTIA_PARAMS = ('inertia_ratio', 'inertia_error')
 DIAGNOSTIC_NAME = 'fj_control: plant'
 _TRUE_PARAMS = {'inertia_ratio': (1.0, 0.0, False), 'inertia_error': (0.0, -1.0, False),
                 'stiffness_error': (0.0, -1.0, False)}   # default, lower bound (exclusive)
@@ -59,8 +75,23 @@ def true_joints(nominal: Sequence[JointParams], inertia_ratio, inertia_error,
             for j, r, ie, ke in zip(nominal, inertia_ratio, inertia_error, stiffness_error)]
 
 
+def coupled_on_joints(plant: CoupledRobotPlant, joints: Sequence[JointParams]
+                      ) -> CoupledRobotPlant:
+    """``plant`` with new joint parameters (K, D_s, ...), same model and state (x, torque, t).
+
+    ``CoupledRobotPlant`` reads its per-axis arrays from the joints at construction, so
+    this builds a new one on the same ``RobotModel`` and carries the state over.
+    """
+    new = CoupledRobotPlant(joints, plant.robot, plant.period, plant.substeps, plant.quantise,
+                            coupling=plant.coupling, gravity=plant.gravity_on)
+    new.x = plant.x.copy()
+    new.applied_torque = np.array(plant.applied_torque, dtype=float)
+    new.time = plant.time
+    return new
+
+
 class PlantNode(Node):
-    """Simulated elastic joints, lockstep or real time."""
+    """Simulated elastic joints (decoupled or the coupled robot), lockstep or real time."""
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
@@ -71,6 +102,16 @@ class PlantNode(Node):
             read_only=True, constraints=f'one of {list(SIM_MODES)}')).value
         if self.sim_mode not in SIM_MODES:
             raise ValueError(f'sim_mode must be one of {SIM_MODES}, got {self.sim_mode!r}')
+        self.plant_model = self.declare_parameter('plant_model', 'decoupled', descriptor(
+            'decoupled (independent joints at inertia_ratio) or coupled (the six-axis robot '
+            'on the URDF model)', read_only=True, constraints=f'one of {list(PLANT_MODELS)}')
+        ).value
+        if self.plant_model not in PLANT_MODELS:
+            raise ValueError(f'plant_model must be one of {PLANT_MODELS}, '
+                             f'got {self.plant_model!r}')
+        if self.plant_model == 'coupled' and tuple(self.robot.names) != URDF_JOINTS:
+            raise ValueError(f"plant_model 'coupled' needs the URDF's joints {list(URDF_JOINTS)}"
+                             f' in that order, got {list(self.robot.names)}')
         self._true = {}
         for name, (default, _, _) in _TRUE_PARAMS.items():
             value = self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor(
@@ -81,7 +122,7 @@ class PlantNode(Node):
                 raise ValueError(reason)
             self._true[name] = per_joint(value, n, default, name)
         substeps = self.declare_parameter('substeps', 4, descriptor(
-            'exact-discretisation substeps per period (friction held over each)',
+            'fine steps per period (exact transition / coupled: RK4; friction held over each)',
             read_only=True, low=1, high=1000, integer=True)).value
         quantise = self.declare_parameter('quantise', True, descriptor(
             'floor the encoder angle to the encoder count', read_only=True)).value
@@ -97,14 +138,30 @@ class PlantNode(Node):
         diag_period = self.declare_parameter('diagnostics_period', 1.0, descriptor(
             '/diagnostics publishing period [s] (steady time)', read_only=True,
             low=0.01, high=60.0)).value
+        urdf_file = self.declare_parameter('urdf_file', '', descriptor(
+            "coupled: robot URDF ('' = the package's urdf/fj165.urdf)", read_only=True)).value
+        payload_mass = self.declare_parameter('payload_mass', -1.0, descriptor(
+            "coupled: payload mass [kg] (< 0 = the URDF's)", read_only=True)).value
+        gravity = self.declare_parameter('gravity', True, descriptor(
+            'coupled: gravity acts on the links', read_only=True)).value
+        preload = self.declare_parameter('preload', True, descriptor(
+            'coupled: start in static equilibrium (spring twisted by g(q)/K); false = spring '
+            'unloaded', read_only=True)).value
 
         reason = validate_per_joint(initial, n, 'initial_position')
         if reason:
             raise ValueError(reason)
         period = self.robot.controller.period
         self.period_ns = round(period * NS_PER_S)
-        self.plant = JointPlant(self._joints(), period, substeps=substeps, quantise=quantise)
-        self.plant.reset(per_joint(initial, n, 0.0, 'initial_position'))
+        start = per_joint(initial, n, 0.0, 'initial_position')
+        if self.plant_model == 'coupled':
+            self.plant = self._coupled_plant(period, substeps, quantise, urdf_file,
+                                             payload_mass, gravity)
+            self.plant.reset(start, preload=preload)
+        else:
+            self.plant = JointPlant(self._joints(), period, substeps=substeps,
+                                    quantise=quantise)
+            self.plant.reset(start)
         names = self.robot.names
         self._names = NameIndex(names)
         self._encoder_msg = make_joint_state(names, 0, position=np.zeros(n),
@@ -134,8 +191,15 @@ class PlantNode(Node):
             self.create_timer(period, self._realtime_tick)
         self.create_timer(diag_period, self.publish_diagnostics, clock=self._steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.get_logger().info(f'plant up: {n} joints, {self.sim_mode}, period '
-                               f'{period * 1e3:g} ms')
+        self.get_logger().info(f'plant up: {n} joints, {self.plant_model}, {self.sim_mode}, '
+                               f'period {period * 1e3:g} ms')
+
+    def _coupled_plant(self, period: float, substeps: int, quantise: bool, urdf_file: str,
+                       payload_mass: float, gravity: bool) -> CoupledRobotPlant:
+        """The six-axis plant on ``RobotModel(urdf_file or default, payload_mass or URDF's)``."""
+        model = RobotModel(urdf_file or None, None if payload_mass < 0 else payload_mass)
+        return CoupledRobotPlant(self._joints(), model, period, substeps, quantise,
+                                 gravity=gravity)
 
     # --- true parameters --------------------------------------------------------------
 
@@ -144,9 +208,14 @@ class PlantNode(Node):
                            self._true['inertia_error'], self._true['stiffness_error'])
 
     def _validate_true(self, name: str, value) -> str:
-        _, low, _ = _TRUE_PARAMS[name]
-        return validate_per_joint(value, len(self.robot.joints), name, low=low,
-                                  low_inclusive=False)
+        default, low, _ = _TRUE_PARAMS[name]
+        n = len(self.robot.joints)
+        reason = validate_per_joint(value, n, name, low=low, low_inclusive=False)
+        if not reason and self.plant_model == 'coupled' and name in MODEL_INERTIA_PARAMS \
+                and np.any(per_joint(value, n, default, name) != default):
+            reason = (f"{name}: must be {default:g} with plant_model 'coupled' (the inertia "
+                      f'comes from the robot model), got {list(value)}')
+        return reason
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         new = dict(self._true)
@@ -163,7 +232,10 @@ class PlantNode(Node):
         if changed:   # all validated: apply together
             joints = true_joints(self.robot.joints, new['inertia_ratio'], new['inertia_error'],
                                  new['stiffness_error'])
-            self.plant.set_joints(joints)
+            if self.plant_model == 'coupled':
+                self.plant = coupled_on_joints(self.plant, joints)
+            else:
+                self.plant.set_joints(joints)
             self._true = new
             self.get_logger().info('true plant parameters changed')
         return SetParametersResult(successful=True)
@@ -242,7 +314,8 @@ class PlantNode(Node):
         level = DiagnosticStatus.WARN if late else DiagnosticStatus.OK
         status = make_diagnostic(DIAGNOSTIC_NAME, level,
                                  f'{self.sim_mode}, tick {self.tick}, {late} late torques',
-                                 {'sim_mode': self.sim_mode, 'time': self.tick_ns * 1e-9,
+                                 {'sim_mode': self.sim_mode, 'plant_model': self.plant_model,
+                                  'time': self.tick_ns * 1e-9,
                                   **self.counters},
                                  hardware_id=self.get_fully_qualified_name())
         self._diag_pub.publish(make_diagnostic_array(self.get_clock().now().to_msg(), [status]))
