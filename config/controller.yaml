@@ -12,6 +12,12 @@ controller:
     # lockstep runs slower than real time on a loaded machine, so keep it generous
     watchdog_periods: 500
     diagnostics_period: 1.0
+    # gravity feedforward g(q_d)/r at the drive and deflection-compensated reference
+    # q_d + g(q_d)/K from the robot model (urdf_file "" = urdf/fj165.urdf; payload_mass
+    # < 0 = the URDF's 165 kg) on the axes that carry gravity; [] = none
+    gravity_axes: [axis2, axis3]
+    urdf_file: ""
+    payload_mass: -1.0
     # robust_gain_override: [0.05]   # k for every joint instead of the schedule
 
 gain_server:

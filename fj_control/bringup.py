@@ -4,7 +4,9 @@
 ``launch/sim.launch.py``, same config files) in one single-threaded executor until
 Ctrl-C. ``fj-sim joint-step --out DIR`` runs the sec. 4.1 step experiment through the ROS
 nodes in lockstep and prints the same tables as ``fj-experiment joint-step``
-(:func:`ros_joint_step`).
+(:func:`ros_joint_step`). ``fj-sim path --out DIR`` runs the sec. 4.2 path through the
+nodes with the plant's coupled model and the controller's gravity feedforward, beside the
+offline run of the same cases (:func:`ros_path`).
 
 DDS stays on this machine: ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to ``LOCALHOST``
 when unset, before rclpy is imported.
@@ -154,71 +156,68 @@ def reference_message(names: Sequence[str], ref, start_ns: int) -> JointTrajecto
         ref.acceleration[k, None] * ones, start_time_ns=start_ns)
 
 
-def lockstep_params(robot: RobotConfig, ratios, exact: bool, gains: ex.GainBook,
-                    cache_file: Path | None) -> tuple[list[Parameter], list[Parameter]]:
-    """Controller and gain-server parameters of a lockstep experiment run (one per corner)."""
+def lockstep_params(robot: RobotConfig, ratios, exact_gains, cache_file: Path | None
+                    ) -> tuple[list[Parameter], list[Parameter]]:
+    """Controller and gain-server parameters of a lockstep experiment run: the design
+    ``ratios`` per joint, and ``exact_gains`` (per joint) as the controller's override, or
+    None for the gain server's schedule."""
     controller_params = [Parameter('watchdog_periods', value=round(
-        LOCKSTEP_WATCHDOG_S / robot.controller.period))]
-    if exact:
+        LOCKSTEP_WATCHDOG_S / robot.controller.period)),
+        Parameter('redesign_threshold', value=0.0)]   # design at exactly ``ratios``
+    if exact_gains is not None:
         controller_params.append(Parameter('robust_gain_override', value=[
-            gains.gain('exact', r) for r in ratios]))
+            float(k) for k in exact_gains]))
     gain_params = [Parameter('inertia_ratio', value=[float(r) for r in ratios])]
     if cache_file is not None:
         gain_params.append(Parameter('cache_file', value=str(cache_file)))
     return controller_params, gain_params
 
 
-def load_reference(executor, servo, recorder, names, ref, start_ns: int, ratios) -> None:
-    """Wait for the gains of every corner, send the reference trajectory, wait until taken."""
+def load_reference(executor, servo, recorder, trajectory: JointTrajectory, ratios) -> None:
+    """Wait for the gains at ``ratios``, send ``trajectory``, wait until the servo took it."""
     want = np.asarray(ratios, dtype=float)
     spin_until(executor, lambda: servo.gains is not None
                and np.array_equal(servo.design_ratio, want), 30.0, 'the gains')
     spin_until(executor, lambda: recorder.trajectory_pub.get_subscription_count() > 0,
                30.0, 'the controller to subscribe to the trajectory')
-    recorder.trajectory_pub.publish(reference_message(names, ref, start_ns))
+    recorder.trajectory_pub.publish(trajectory)
     spin_until(executor, lambda: servo.reference.pending, 30.0, 'the trajectory')
 
 
-def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook,
-               cache_file: Path | None = None, timeout: float = 300.0) -> tuple:
-    """One method through the ROS nodes in lockstep; returns (link, torque), (steps, N)."""
-    mode, exact = METHOD_MODES[method]
-    n = len(corners)
-    vrobot = virtual_robot(robot, n)
-    names = vrobot.names
-    ratios = [c[0] for c in corners]
+def run_lockstep(robot: RobotConfig, mode: str, trajectory: JointTrajectory, steps: int,
+                 start_ns: int, ratios, controller_params: Sequence[Parameter] = (),
+                 plant_params: Sequence[Parameter] = (), gain_params: Sequence[Parameter] = (),
+                 timeout: float = 300.0, what: str = 'the run') -> tuple[np.ndarray, np.ndarray]:
+    """Gain server, controller and plant (lockstep) in one process; send ``trajectory``
+    once the gains for ``ratios`` are in, start the plant, record ``steps`` ticks from
+    ``start_ns``. Returns (link (steps, N), torque (steps, N)) in the offline convention:
+    row i pairs the torque of tick i with the link angles after it (tick i + 1)."""
+    names = robot.names
     period_ns = round(robot.controller.period * NS_PER_S)
-    start_ns = START_TICKS * period_ns
-    steps = len(ref.t)
     context = rclpy.Context()
     rclpy.init(context=context)
     nodes = []
     executor = EventsExecutor(context=context)   # 2.5x the lockstep rate of SingleThreaded (bench)
     try:
-        controller_params, gain_params = lockstep_params(robot, ratios, exact, gains, cache_file)
-        plant_params = [Parameter('autostart', value=False),
-                        Parameter('inertia_ratio', value=[float(c[0]) for c in corners]),
-                        Parameter('inertia_error', value=[float(c[1]) for c in corners]),
-                        Parameter('stiffness_error', value=[float(c[2]) for c in corners])]
-        gain, controller, plant = make_nodes(context, vrobot, 'lockstep', mode,
-                                             controller_params, plant_params, gain_params,
-                                             services=False)
+        gain, controller, plant = make_nodes(
+            context, robot, 'lockstep', mode, controller_params,
+            [Parameter('autostart', value=False)] + list(plant_params), gain_params,
+            services=False)
         recorder = Recorder(names, context=context, start_parameter_services=False)
         nodes = [gain, controller, plant, recorder]
         for node in nodes:
             executor.add_node(node)
         servo = controller.servo
-        load_reference(executor, servo, recorder, names, ref, start_ns, ratios)
+        load_reference(executor, servo, recorder, trajectory, ratios)
         spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
                    'the controller to subscribe to the encoders')
         plant.start()
         last_link = start_ns + steps * period_ns
         last_torque = start_ns + (steps - 1) * period_ns
         spin_until(executor, lambda: last_link in recorder.link
-                   and last_torque in recorder.torque, timeout, f'{method} to finish')
+                   and last_torque in recorder.torque, timeout, f'{what} to finish')
         if servo.faulted:
-            raise RuntimeError(f'{method}: controller faulted: {servo.watchdog.reason}')
-        # offline convention: sample i pairs the reference at t_i with the link after step i
+            raise RuntimeError(f'{what}: controller faulted: {servo.watchdog.reason}')
         link = np.array([recorder.link[start_ns + (i + 1) * period_ns] for i in range(steps)])
         torque = np.array([recorder.torque[start_ns + i * period_ns] for i in range(steps)])
         return link, torque
@@ -227,6 +226,24 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook,
+               cache_file: Path | None = None, timeout: float = 300.0) -> tuple:
+    """One method of sec. 4.1 through the ROS nodes in lockstep, one virtual joint per
+    corner; returns (link, torque), (steps, N)."""
+    mode, exact = METHOD_MODES[method]
+    vrobot = virtual_robot(robot, len(corners))
+    ratios = [c[0] for c in corners]
+    start_ns = START_TICKS * round(robot.controller.period * NS_PER_S)
+    controller_params, gain_params = lockstep_params(
+        robot, ratios, [gains.gain('exact', r) for r in ratios] if exact else None, cache_file)
+    plant_params = [Parameter('inertia_ratio', value=[float(c[0]) for c in corners]),
+                    Parameter('inertia_error', value=[float(c[1]) for c in corners]),
+                    Parameter('stiffness_error', value=[float(c[2]) for c in corners])]
+    return run_lockstep(vrobot, mode, reference_message(vrobot.names, ref, start_ns), len(ref.t),
+                        start_ns, ratios, controller_params, plant_params, gain_params,
+                        timeout, method)
 
 
 def ros_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=ROS_METHODS,
@@ -262,6 +279,95 @@ def ros_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
         Path(out).mkdir(parents=True, exist_ok=True)
         ex.write_csv(Path(out) / 'joint_step_ros.csv', rows)
     return rows
+
+
+# ------------------------------------------------------- sec. 4.2 through ROS ---
+
+PATH_CSV_COLUMNS = ('method', 'max_path_error_mm', 'rms_path_error_mm', 'duration_s',
+                    'offline_max_path_error_mm', 'offline_rms_path_error_mm',
+                    'max_difference_pct', 'rms_difference_pct')
+
+
+def path_message(names: Sequence[str], ref, start_ns: int) -> JointTrajectory:
+    """The path's joint reference as dense points every period (p, v, a), up to the first
+    sample at rest."""
+    n_move = max(1, math.ceil(ref.duration / ref.period - 1e-9))
+    k = np.arange(min(n_move + 1, len(ref.t)))
+    return points_to_trajectory_msg(names, ref.t[k], ref.q[k], ref.qd[k], ref.qdd[k],
+                                    start_time_ns=start_ns)
+
+
+def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_METHODS,
+             offline: bool = True, cache_file: Path | None = None) -> list[dict]:
+    """Sec. 4.2 through the ROS nodes (lockstep), beside the offline run of the same cases.
+
+    Per method: the gain server at the start-pose design ratios ``M_ii(q_0)/link_inertia``
+    (static, as ``path_experiment.simulate_path`` with ``pose_gain=False``), the controller
+    with the gravity feedforward on axes 2 and 3 (``gravity_axes``: the offline
+    ``gravity='drive'``), the plant node's coupled model starting in static equilibrium at
+    the path's first pose; the path's joint reference goes out as one dense
+    JointTrajectory, and the tool path error comes from the true link angles of
+    LINK_STATE_TRUE, as offline. With ``offline`` each row also carries the offline errors
+    and the relative differences [%]. Writes ``out/path_ros.csv`` when ``out`` is given.
+    """
+    from fj_control import path_experiment as pe
+    from fj_control.core.gravity import GRAVITY_AXES
+    from fj_control.core.robot_model import RobotModel
+    robot = robot or load_robot()
+    joints = robot.joints
+    model = RobotModel()
+    path = pe.RoundedRectangle()
+    ref = pe.path_trajectory(model, joints, path, robot.controller.period)
+    ratios = pe.design_ratios(model, joints, ref.q[0])
+    books = [ex.GainBook(j, robot.controller) for j in joints]
+    distance = pe.PathDistance(path)
+    start_ns = START_TICKS * round(robot.controller.period * NS_PER_S)
+    if out is not None and cache_file is None:
+        cache_file = Path(out) / 'gain_schedule_path_ros.json'
+    rows = []
+    for method in methods:
+        mode, exact = METHOD_MODES[method]
+        exact_gains = [b.gain('exact', float(r)) for b, r in zip(books, ratios)] if exact else None
+        controller_params, gain_params = lockstep_params(robot, ratios, exact_gains, cache_file)
+        controller_params.append(Parameter('gravity_axes', value=list(GRAVITY_AXES)))
+        plant_params = [Parameter('plant_model', value='coupled'),
+                        Parameter('initial_position', value=[float(v) for v in ref.q[0]])]
+        link, _ = run_lockstep(robot, mode, path_message(robot.names, ref, start_ns),
+                               len(ref.t), start_ns, [float(r) for r in ratios],
+                               controller_params, plant_params, gain_params, what=method)
+        error = distance(pe.tool_points(model, link))
+        row = {'method': method, 'max_path_error_mm': 1e3 * float(error.max()),
+               'rms_path_error_mm': 1e3 * float(np.sqrt(np.mean(error ** 2))),
+               'duration_s': ref.duration}
+        if offline:
+            link_off, _ = pe.simulate_path(method, ref, model, joints, robot, ratios, books,
+                                           pose_gain=False)
+            error_off = distance(pe.tool_points(model, link_off))
+            row['offline_max_path_error_mm'] = 1e3 * float(error_off.max())
+            row['offline_rms_path_error_mm'] = 1e3 * float(np.sqrt(np.mean(error_off ** 2)))
+            for key in ('max', 'rms'):
+                ros, off = row[f'{key}_path_error_mm'], row[f'offline_{key}_path_error_mm']
+                row[f'{key}_difference_pct'] = 100.0 * (ros - off) / off
+        rows.append(row)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        ex.write_csv(Path(out) / 'path_ros.csv', rows,
+                     PATH_CSV_COLUMNS if offline else PATH_CSV_COLUMNS[:4])
+    return rows
+
+
+def path_table(rows: list[dict]) -> str:
+    """Markdown table of :func:`ros_path` rows."""
+    head = ['method', 'ROS max [mm]', 'ROS RMS [mm]', 'offline max [mm]', 'offline RMS [mm]',
+            'max diff [%]', 'RMS diff [%]']
+    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
+    for r in rows:
+        cells = [r['method'], f"{r['max_path_error_mm']:.3f}", f"{r['rms_path_error_mm']:.3f}"]
+        cells += ([f"{r['offline_max_path_error_mm']:.3f}", f"{r['offline_rms_path_error_mm']:.3f}",
+                   f"{r['max_difference_pct']:+.2f}", f"{r['rms_difference_pct']:+.2f}"]
+                  if 'offline_max_path_error_mm' in r else ['-'] * 4)
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
 
 
 # ------------------------------------------------------------------------ CLI ---
@@ -305,12 +411,28 @@ def main(argv: list[str] | None = None) -> int:
                       help='reference jerk limit [rad/s^3]')
     step.add_argument('--methods', nargs='+', default=list(ROS_METHODS),
                       choices=list(ROS_METHODS))
+    path = sub.add_parser('path', help='sec. 4.2 path through the ROS nodes (coupled plant)')
+    path.add_argument('--out', type=Path, default=Path('results'), help='output folder')
+    path.add_argument('--config', type=Path, default=None, help='robot YAML')
+    path.add_argument('--methods', nargs='+', default=list(ROS_METHODS),
+                      choices=list(ROS_METHODS))
+    path.add_argument('--no-offline', action='store_true',
+                      help='skip the offline run of the same cases (no comparison)')
     args = parser.parse_args(argv)
     if args.command in (None, 'run'):
         return run('realtime' if getattr(args, 'realtime', False) else 'lockstep',
                    getattr(args, 'mode', None))
     robot = load_robot(args.config)
     start = time.perf_counter()
+    if args.command == 'path':
+        rows = ros_path(args.out, robot, methods=tuple(args.methods),
+                        offline=not args.no_offline)
+        print('# sec. 4.2 path through ROS (lockstep, coupled plant, gravity feedforward on '
+              'axes 2-3) against the offline run of the same cases (pose_gain off)\n')
+        print(path_table(rows))
+        print(f'\n{len(rows)} methods in {time.perf_counter() - start:.1f} s; table in '
+              f'{args.out / "path_ros.csv"}')
+        return 0
     rows = ros_joint_step(args.out, robot, methods=tuple(args.methods), jerk=args.jerk)
     elapsed = time.perf_counter() - start
     print(f'# sec. 4.1 joint step through ROS (lockstep): axis 1, {ex.MOVE_DEG:g} deg, '

@@ -45,7 +45,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from fj_control import experiment as ex  # noqa: E402
 from fj_control.bringup import (METHOD_MODES, ROS_METHODS, START_TICKS,  # noqa: E402
                                 Recorder, config_file, load_reference, lockstep_params,
-                                spin_until, virtual_robot)
+                                reference_message, spin_until, virtual_robot)
 from fj_control.can import codec  # noqa: E402
 from fj_control.can.bridge_core import JointConfig  # noqa: E402
 from fj_control.can.settings import ManualClock  # noqa: E402
@@ -272,7 +272,9 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
     executor = SingleThreadedExecutor(context=context)
     system, nodes = None, []
     try:
-        controller_params, gain_params = lockstep_params(robot, ratios, exact, gains, cache_file)
+        controller_params, gain_params = lockstep_params(
+            robot, ratios, [gains.gain('exact', r) for r in ratios] if exact else None,
+            cache_file)
         plant = true_joints(vrobot.joints, ratios, [c[1] for c in corners],
                             [c[2] for c in corners])
         system = make_can_nodes(context, vrobot, 'lockstep', mode, plant, controller_params,
@@ -284,7 +286,8 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
             executor.add_node(node)
         servo, bridge = system.controller.servo, system.bridge
         (sim,) = system.buses.values()
-        load_reference(executor, servo, recorder, names, ref, start_ns, ratios)
+        load_reference(executor, servo, recorder, reference_message(names, ref, start_ns),
+                       ratios)
         spin_until(executor, lambda: bridge._encoder_pub.get_subscription_count() > 0, 30.0,
                    'the controller to subscribe to the encoders')
         if not bridge.start():

@@ -17,12 +17,18 @@ followed by the tool point (payload centre) with the flange pointing down. Pipel
    the 1-mm grid (the classic phase-plane method: maximum acceleration forward, maximum
    deceleration backward, clipped by the maximum-velocity curve), then made jerk-limited by
    two causal moving averages of ``s(t)`` (25 ms and 10 ms; the jerk is then at most about
-   (peak s'') / 10 ms), and finally stretched uniformly in time if the filtered motion
-   exceeds a limit anywhere (so the limits hold exactly on the sampled reference).
+   (peak s'') / 10 ms), interpolated by one quintic spline on the 0.1 ms grid (so ``s'``,
+   ``s''``, ``s'''`` and the joint reference's derivatives are the exact derivatives of one
+   smooth function: a JointTrajectory of its (p, v, a) samples every 1 ms gives back its
+   jerk within 0.7 % of the peak through the quintic segments of ``core.trajectory``; with
+   separately interpolated ``s``, ``s'``, ``s''`` the mismatch, weighted 1/dt^3 by a
+   segment's jerk, was 60 %), and finally stretched uniformly in time if the filtered
+   motion exceeds a limit anywhere (so the limits hold exactly on the sampled reference).
 4. **Control**: each method decentralised per axis (one batch of six joints), designed at
    the model's load inertia at the start pose, ``joint.at_inertia(M_ii(q_0) / link_inertia)``
-   -- the configured nominal ``link_inertia`` is not the model's ``M_ii`` for every axis
-   (axis 2: 1500 vs 755 at pose iii, axis 5: 15 vs 34), and the plant is the model. Methods
+   -- ``config/robot.yaml``'s ``link_inertia`` is the model's ``M_ii`` at pose iii
+   (``docs/robot_model.md``), so these ratios are near 1 (1.05, 1.04, 0.99, 1.07, 1.00, 1.00
+   at the start pose), and the plant is the model. Methods
    (:data:`PATH_METHODS`): the paper's four and ``robust_ff`` (``JointController``, gains as
    in the sec. 4.1 experiment, ``SETUPS``/``GainBook``, at that ratio); the peers
    (``core.peers``): ``ppi_ff``, the P-PI cascade with rigid-body feedforward tuned per axis
@@ -72,7 +78,8 @@ from scipy.spatial import cKDTree
 from .core import peers
 from .core.joint_controller import JointController, JointDesign, design_joint
 from .core.params import JointParams, RobotConfig, load_robot
-from .core.robot_model import POSES, RobotModel
+from .core.gravity import GravityFeedforward
+from .core.robot_model import JOINTS, POSES, RobotModel
 from .core.schedule import GainSchedule
 from .experiment import SETUPS, GainBook, MethodSetup, write_csv as write_table
 from fj_plant_sim.coupled_plant import GRAVITY_AXES, CoupledRobotPlant
@@ -396,12 +403,16 @@ def path_trajectory(model: RobotModel, joints: Sequence[JointParams], path: Roun
     tau = t_fine - t_grid[k]
     moving = t_fine < t_grid[-1]
     s = np.where(moving, s_grid[k] + sd_grid[k] * tau + 0.5 * u[k] * tau ** 2, path.length)
-    sd = np.where(moving, sd_grid[k] + u[k] * tau, 0.0)
-    sdd = np.where(moving, u[k], 0.0)
     for count in counts:
-        s, sd, sdd = (_moving_average(y, count) for y in (s, sd, sdd))
-    s = np.clip(s, 0.0, path.length)
-    sddd = np.gradient(sdd, FINE)
+        s = _moving_average(s, count)
+    # one quintic spline of the filtered s(t): s', s'', s''' are its exact derivatives, so
+    # the joint reference below is the exact chain rule of one smooth function of time (a
+    # JointTrajectory of its samples then reproduces the jerk: see ros_path)
+    at_rest = [(1, 0.0), (2, 0.0)]        # the filtered motion starts and ends at rest
+    s_of_t = make_interp_spline(t_fine, np.clip(s, 0.0, path.length), k=5,
+                                bc_type=(at_rest, at_rest))
+    s_derivatives = [s_of_t.derivative(k) for k in (1, 2, 3)]
+    s, sd, sdd, sddd = s_of_t(t_fine), *(d(t_fine) for d in s_derivatives)
 
     def joint_reference(s, sd, sdd, sddd):
         q1, q2, q3 = d1(s), d2(s), d3(s)
@@ -415,11 +426,9 @@ def path_trajectory(model: RobotModel, joints: Sequence[JointParams], path: Roun
     duration = t_fine[-1] * stretch
 
     def evaluate(when: np.ndarray) -> PathSample:
-        tf = np.minimum(when / stretch, t_fine[-1])
-        s_c = np.interp(tf, t_fine, s)
-        sd_c = np.interp(tf, t_fine, sd) / stretch
-        sdd_c = np.interp(tf, t_fine, sdd) / stretch ** 2
-        sddd_c = np.interp(tf, t_fine, sddd) / stretch ** 3
+        tf = np.clip(when / stretch, 0.0, t_fine[-1])
+        s_c = s_of_t(tf)
+        sd_c, sdd_c, sddd_c = (d(tf) / stretch ** (k + 1) for k, d in enumerate(s_derivatives))
         q, qd, qdd, qddd = joint_reference(s_c, sd_c, sdd_c, sddd_c)
         # the reference has come to rest by the end of the filters: clean the hold
         rest = (when < 0.0) | (when >= duration)
@@ -668,16 +677,6 @@ def method_reference(method: str, ref: PathTrajectory, joints: Sequence[JointPar
 GRAVITY_MODES = ('drive', 'offset', 'none')
 
 
-def deflection_reference(ref: PathTrajectory, twist: np.ndarray, period: float
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The link reference shifted by the static spring twist ``g(q_d)/K`` (n, 6), and its
-    first three time derivatives (central differences of the smooth twist)."""
-    d1 = np.gradient(twist, period, axis=0)
-    d2 = np.gradient(d1, period, axis=0)
-    d3 = np.gradient(d2, period, axis=0)
-    return ref.q + twist, ref.qd + d1, ref.qdd + d2, ref.qddd + d3
-
-
 @dataclass
 class SimulationLog:
     """What :func:`simulate_path` did besides the plant response (for reports and tests)."""
@@ -721,7 +720,8 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
 
     * ``'drive'`` (default): added at the drive, after the controller, and the link
       reference handed to the controller is shifted by the spring twist ``g(q_d)/K`` that
-      carries gravity (deflection compensation). The controllers' observers know no
+      carries gravity (deflection compensation), with its derivatives: exactly what the
+      controller node does (``core.gravity.GravityFeedforward``). The controllers' observers know no
       gravity; seen from them the plant is then exactly their model in deviation
       variables (torsion ``th_s - g/K``), and the link settles on ``q_d``.
     * ``'offset'``: passed as the controller's ``torque_offset``; ``JointController``
@@ -750,11 +750,13 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
     plant = CoupledRobotPlant(joints, model, period, coupling=coupling)
     plant.reset(ref.q[0], preload=True)
     ctrl.reset(plant.measured_motor_angle)
-    offset = np.array([plant.gravity_compensation(q, gravity_axes) for q in ref.q])
+    feedforward = GravityFeedforward(model, joints, [JOINTS[i] for i in gravity_axes])
+    offset = np.array([feedforward.torque(q) for q in ref.q])
     position, velocity, acceleration, jerk = ref.q, ref.qd, ref.qdd, ref.qddd
-    if gravity == 'drive':
-        twist = offset * plant.r / plant.k          # g/r * r / K = g/K on the compensated axes
-        position, velocity, acceleration, jerk = deflection_reference(ref, twist, period)
+    if gravity == 'drive':        # the controller node's compensation (core.gravity)
+        shifted = [feedforward.reference(*row) for row in zip(ref.q, ref.qd, ref.qdd, ref.qddd)]
+        position, velocity, acceleration, jerk = (np.array(c) for c in
+                                                  tuple(zip(*shifted))[1:])
     elif gravity == 'none':
         offset = np.zeros_like(offset)
     inside = offset if gravity == 'offset' else np.zeros_like(offset)

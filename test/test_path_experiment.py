@@ -6,20 +6,8 @@ import numpy as np
 import pytest
 
 from fj_control import path_experiment as pe
-from fj_control.core.params import load_robot
-from fj_control.core.robot_model import RobotModel
 
 SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
-
-
-@pytest.fixture(scope='module')
-def robot():
-    return load_robot()
-
-
-@pytest.fixture(scope='module')
-def model():
-    return RobotModel()
 
 
 @pytest.fixture(scope='module')
@@ -124,7 +112,8 @@ def test_timing_respects_the_joint_limits(robot, ref):
     assert 1.0 <= ref.stretch < 1.05
     assert ref.duration == pytest.approx(2.345, abs=0.01)
     # rest to rest, and the derivatives are those of the position (1 ms differences)
-    for series, start in ((ref.qd, 1e-12), (ref.qdd, 1e-9), (ref.qddd, 1e-3)):
+    # (the quintic spline of s(t) is clamped in s', s''; its jerk starts at < 0.3 % of peak)
+    for series, start in ((ref.qd, 1e-12), (ref.qdd, 1e-9), (ref.qddd, 1.0)):
         assert np.abs(series[0]).max() < start and np.all(series[-1] == 0.0)
     np.testing.assert_allclose(ref.q[-1], ref.q[0], atol=1e-9)
     t = ref.t[1]
@@ -187,7 +176,11 @@ def test_design_inertia_is_the_models_at_the_start_pose(model, robot, ref):
     ratios = pe.design_ratios(model, robot.joints, ref.q[0])
     design = [j.at_inertia(r).link_inertia for j, r in zip(robot.joints, ratios)]
     np.testing.assert_allclose(design, model.load_inertia(ref.q[0]))
-    assert ratios[1] < 0.6 and ratios[4] > 2.0     # config and model disagree on axes 2, 5
+    # config/robot.yaml's link_inertia is the model's M_ii at pose iii: ratios near 1
+    np.testing.assert_allclose(ratios, [1.046, 1.044, 0.988, 1.073, 1.001, 0.999], atol=2e-3)
+    along = pe.pose_ratios(model, robot.joints, ref.q)
+    low, high = np.array([j.inertia_range for j in robot.joints]).T
+    assert np.all(along.min(axis=0) >= low) and np.all(along.max(axis=0) <= high)
     assert math.isclose(ratios[0], 1.05, abs_tol=0.01)
 
 

@@ -475,10 +475,14 @@ class Servo:
     settings : live settings (mode, slopes, override, thresholds); validated.
     schedules : the controller's own gain schedules (fallback until the gain server
         speaks); built on first need if not given.
+    gravity : optional ``fj_control.core.gravity.GravityFeedforward``: each tick adds its
+        ``g(q_d)/r`` to the controller's torque (before the final limit) and hands the
+        controller the deflection-compensated reference; the hold position at start and
+        after a reset is the link angle whose compensated reference is the motor angle.
     """
 
     def __init__(self, robot: RobotConfig, settings: ServoSettings | None = None,
-                 schedules: ScheduleSet | None = None):
+                 schedules: ScheduleSet | None = None, gravity=None):
         self.robot = robot
         self.joints = robot.joints
         self.names = robot.names
@@ -499,6 +503,7 @@ class Servo:
         self.watchdog = Watchdog(settings.watchdog_periods * self.period)
         self.gains: GainUpdate | None = None
         self.schedules = schedules
+        self.gravity = gravity
         self.gain_source = 'none'
         self.measured: np.ndarray | None = None
         self._received: tuple[float, np.ndarray] | None = None   # steady time, angle
@@ -680,12 +685,19 @@ class Servo:
         self.measured = angle.copy()
         self.controller.reset(self.measured)
         self.controller.fault[:] = False
-        hold = self.measured / self.r
+        hold = self._hold_position(self.measured)
         self.reference.reset(hold)
         self.reference.last_tick_ns = None
         self.last_stamp_ns = None
         self._last = None
         return True, f'holding at {np.round(hold, 6).tolist()} rad'
+
+    def _hold_position(self, motor_angle: np.ndarray) -> np.ndarray:
+        """Link angle to hold at, from the motor angle: ``th_m / r``, or with gravity the
+        ``q`` with ``q + g(q)/K = th_m / r`` (so the held reference is where the motor is)."""
+        if self.gravity is None:
+            return motor_angle / self.r
+        return self.gravity.link_from_motor(motor_angle / self.r)
 
     def check_watchdog(self, now: float) -> bool:
         """Periodic staleness check; True when the watchdog just tripped."""
@@ -740,7 +752,7 @@ class Servo:
             return dataclasses.replace(self._last, repeated=True), ''
         if self.measured is None:          # first tick: start at rest, hold here
             self.controller.reset(angle)
-            self.reference.reset(angle / self.r, keep_pending=True)
+            self.reference.reset(self._hold_position(angle), keep_pending=True)
         self.measured = angle.copy()
         self.last_stamp_ns = stamp_ns
         self.counters['ticks'] += 1
@@ -748,8 +760,14 @@ class Servo:
             out = self.zero_output(stamp_ns)
         else:
             ref = self.reference.sample(stamp_ns)
-            raw = self.controller.step(angle, ref.position, ref.velocity, ref.acceleration,
-                                       ref.jerk)
+            if self.gravity is None:
+                raw = self.controller.step(angle, ref.position, ref.velocity,
+                                           ref.acceleration, ref.jerk)
+            else:    # as path_experiment's gravity='drive': after the controller's limit
+                g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
+                                           ref.jerk)
+                raw = self.controller.step(angle, g.position, g.velocity, g.acceleration,
+                                           g.jerk) + g.torque
             torque, bad = sanitise_torque(raw, self.limit)
             if bad.any() or self.controller.fault.any():
                 joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]

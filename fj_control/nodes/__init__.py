@@ -169,6 +169,22 @@ def declare_robot(node: Node, live: Iterable[str] = ()) -> RobotConfig:
     return robot_from_parameters(mapping)
 
 
+def declare_robot_model(node: Node):
+    """Declare ``urdf_file`` ('' = the package's ``urdf/fj165.urdf``) and ``payload_mass``
+    (< 0 = the URDF's) on ``node``; returns a function building that
+    ``fj_control.core.robot_model.RobotModel`` (pinocchio is imported only when called)."""
+    urdf = node.declare_parameter('urdf_file', '', descriptor(
+        'URDF of the six-axis rigid-body model ("" = the package\'s urdf/fj165.urdf)',
+        read_only=True)).value
+    payload = node.declare_parameter('payload_mass', -1.0, descriptor(
+        'payload mass of the model [kg] (< 0 = the URDF\'s)', read_only=True)).value
+
+    def build():
+        from fj_control.core.robot_model import RobotModel
+        return RobotModel(urdf or None, None if payload < 0 else payload)
+    return build
+
+
 def robot_overrides(robot: RobotConfig) -> list[Parameter]:
     """Parameters that make :func:`declare_robot` return ``robot``."""
     params = [Parameter('joints', Parameter.Type.STRING_ARRAY, list(robot.names))]

@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from fj_control.core.servo import MODES, GainUpdate, Servo, ServoSettings, Watchdog
 from fj_control.core.trajectory import TrajectoryPoints
-from fj_control.nodes import (LIVE_RANGES, declare_robot, descriptor,
+from fj_control.nodes import (LIVE_RANGES, declare_robot, declare_robot_model, descriptor,
                               run_node)
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_state,
@@ -65,10 +65,20 @@ class ControllerNode(Node):
         diag_period = self.declare_parameter('diagnostics_period', 1.0, descriptor(
             '/diagnostics publishing period [s] (steady time)', read_only=True,
             low=0.01, high=60.0)).value
+        gravity_axes = self.declare_parameter(
+            'gravity_axes', Parameter.Type.STRING_ARRAY, descriptor(
+                'joints given the gravity feedforward g(q_d)/r and the deflection-compensated '
+                'reference q_d + g(q_d)/K from the robot model (unset or [] = none)',
+                read_only=True)).value or ()
+        build_model = declare_robot_model(self)
+        gravity = None
+        if gravity_axes:
+            from fj_control.core.gravity import GravityFeedforward
+            gravity = GravityFeedforward(build_model(), self.robot.joints, tuple(gravity_axes))
         settings = ServoSettings.from_controller(
             self.robot.controller, mode=mode, robust_gain_override=tuple(override or ()),
             redesign_threshold=threshold, watchdog_periods=periods)
-        self.servo = Servo(self.robot, settings)
+        self.servo = Servo(self.robot, settings, gravity=gravity)
 
         names = self.robot.names
         self._names = NameIndex(names)
@@ -98,7 +108,8 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(
             f'controller up: {n} joints, mode {mode}, period {self.servo.period * 1e3:g} ms, '
-            f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time')
+            f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time, gravity '
+            f'feedforward on {list(gravity_axes) or "no joints"}')
 
     # --- helpers ----------------------------------------------------------------------
 

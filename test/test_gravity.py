@@ -1,0 +1,109 @@
+"""Gravity feedforward and deflection compensation (fj_control.core.gravity), and the servo with it."""
+import math
+
+import numpy as np
+import pytest
+
+from fj_control.core.gravity import GravityFeedforward
+from fj_control.core.robot_model import POSES
+from fj_control.core.servo import Servo, ServoSettings
+from fj_plant_sim.coupled_plant import CoupledRobotPlant
+
+Q0 = POSES['iii']
+
+
+@pytest.fixture(scope='module')
+def ff(robot, model):
+    return GravityFeedforward(model, robot.joints)
+
+
+def test_torque_and_twist_are_g_over_r_and_g_over_k_on_axes_2_and_3(ff, robot, model):
+    g = model.gravity(Q0)
+    r = np.array([j.gear_ratio for j in robot.joints])
+    k = np.array([j.stiffness for j in robot.joints])
+    expected = np.where([False, True, True, False, False, False], g, 0.0)
+    np.testing.assert_allclose(ff.torque(Q0), expected / r, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ff.twist(Q0), expected / k, rtol=0, atol=1e-15)
+    assert abs(g[1]) > 1000.0 and ff.torque(Q0)[0] == 0.0 and ff.torque(Q0)[3] == 0.0
+    plant = CoupledRobotPlant(robot.joints, model, robot.controller.period)
+    np.testing.assert_allclose(ff.torque(Q0), plant.gravity_compensation(Q0), atol=1e-12)
+
+
+def test_at_rest_the_shift_is_the_twist_and_no_derivative(ff):
+    zero = np.zeros(6)
+    out = ff.reference(Q0, zero, zero, zero)
+    np.testing.assert_array_equal(out.position, Q0 + ff.twist(Q0))
+    for part in (out.velocity, out.acceleration, out.jerk):
+        np.testing.assert_array_equal(part, zero)
+
+
+def test_shifted_derivatives_follow_the_chain_rule_along_a_known_motion(ff):
+    """q(t) = Q0 + A sin(w t): the shift's derivatives against fine central differences of
+    the composite twist w(q(t)) (step 1e-4 s for w', w''; 1e-3 s for w''')."""
+    amp = np.array([0.3, 0.4, 0.5, 0.2, 0.3, 0.1])
+    omega = 2.0
+
+    def q(t):
+        return Q0 + amp * math.sin(omega * t)
+
+    def derivatives(t):
+        s, c = math.sin(omega * t), math.cos(omega * t)
+        return (amp * omega * c, -amp * omega ** 2 * s, -amp * omega ** 3 * c)
+
+    def twist(t):
+        return ff.twist(q(t))
+
+    for t in (0.1, 0.7, 1.3):
+        v, a, j = derivatives(t)
+        out = ff.reference(q(t), v, a, j)
+        d = 1e-4
+        w1 = (twist(t + d) - twist(t - d)) / (2 * d)
+        w2 = (twist(t + d) - 2 * twist(t) + twist(t - d)) / d ** 2
+        e = 1e-3
+        w3 = (twist(t + 2 * e) - 2 * twist(t + e) + 2 * twist(t - e) - twist(t - 2 * e)) / (2 * e ** 3)
+        # O(h^2) with h = 5 ms: < 1e-4 relative (w', w''), < 3e-3 (w''')
+        np.testing.assert_allclose(out.velocity - v, w1, rtol=0, atol=1e-3 * np.abs(w1).max())
+        np.testing.assert_allclose(out.acceleration - a, w2, rtol=0,
+                                   atol=1e-3 * np.abs(w2).max())
+        np.testing.assert_allclose(out.jerk - j, w3, rtol=0, atol=1e-2 * np.abs(w3).max())
+        np.testing.assert_array_equal(out.position, q(t) + ff.twist(q(t)))
+        assert np.abs(w1[1]) > 1e-5          # the test has something to check
+        assert np.all(out.velocity[[0, 3, 4, 5]] == v[[0, 3, 4, 5]])   # uncompensated axes
+
+
+def test_link_from_motor_inverts_the_shift(ff):
+    target = Q0 + ff.twist(Q0)
+    q = ff.link_from_motor(target)
+    np.testing.assert_allclose(q, Q0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(q + ff.twist(q), target, rtol=0, atol=1e-15)
+
+
+def test_rejects_a_robot_that_is_not_the_model(robot, model):
+    with pytest.raises(ValueError, match='joints'):
+        GravityFeedforward(model, robot.joints[:3])
+    with pytest.raises(ValueError, match="gravity axes \\['axis9'\\]"):
+        GravityFeedforward(model, robot.joints, ('axis9',))
+
+
+@pytest.mark.parametrize('mode', ['conventional', 'robust_ff'])
+def test_servo_holds_the_arm_against_gravity(robot, model, ff, mode):
+    """Coupled plant preloaded at pose iii, the servo with the feedforward: the first torque
+    is g/r on axes 2-3 (zero error elsewhere), and 0.5 s of hold keeps the links within
+    two encoder counts' worth of link angle of where they started."""
+    period = robot.controller.period
+    plant = CoupledRobotPlant(robot.joints, model, period)
+    plant.reset(Q0, preload=True)
+    servo = Servo(robot, ServoSettings.from_controller(robot.controller, mode=mode),
+                  gravity=ff)
+    out, reason = servo.on_encoder(0, plant.measured_motor_angle, 0.0)
+    assert reason == ''
+    # the controller at rest adds only what the encoder quantisation makes of the error
+    np.testing.assert_allclose(out.torque, ff.torque(Q0), rtol=0, atol=0.5)
+    for tick in range(1, 500):
+        plant.step(out.torque)
+        out, _ = servo.on_encoder(tick * round(period * 1e9), plant.measured_motor_angle,
+                                  tick * period)
+    counts = np.array([j.encoder_step / j.gear_ratio for j in robot.joints])
+    assert np.all(np.abs(plant.link_angle - Q0) < 20 * counts)
+    hold = servo.reference.hold_position
+    np.testing.assert_allclose(hold, Q0, rtol=0, atol=2 * counts.max())
