@@ -23,11 +23,13 @@ $(STAMP): requirements.txt setup.py
 	touch $(STAMP)
 
 # The main job: the sec. 4.1 step through the ROS nodes (lockstep), then the offline grid
-# with the peer methods and figures, and the sec. 4.2 path on the coupled six-axis plant.
+# with the peer methods and figures, and the sec. 4.2 path on the coupled six-axis plant,
+# offline (every method) and through the ROS nodes beside the offline run.
 demo: $(STAMP)
 	$(BIN)/fj-sim joint-step --out $(OUT)
 	$(BIN)/fj-experiment joint-step --out $(OUT)
 	$(BIN)/fj-experiment path --out $(OUT)/path
+	$(BIN)/fj-sim path --out $(OUT)/path
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test

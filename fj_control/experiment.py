@@ -286,8 +286,10 @@ def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
     for m in methods:
         rs = [r for r in rows if r['method'] == m]
         keys = [(r['inertia_ratio'], r['inertia_error'], r['stiffness_error']) for r in rs]
-        dred = np.array([_reduction(conv[k]['servo_delay_ms'], r['servo_delay_ms']) for k, r in zip(keys, rs)])
-        sred = np.array([_reduction(conv[k]['settling_ms'], r['settling_ms']) for k, r in zip(keys, rs)])
+        def reduction(field):     # against conventional on the same case; nan without it
+            return np.array([_reduction(conv[k][field], r[field]) if k in conv else math.nan
+                             for k, r in zip(keys, rs)])
+        dred, sred = reduction('servo_delay_ms'), reduction('settling_ms')
         settle = max(r['settling_ms'] for r in rs)
         resid, osc = (np.nanmax([r[key] for r in rs]) if any(math.isfinite(r[key]) for r in rs)
                       else math.nan for key in ('residual_deg', 'residual_oscillation_deg'))

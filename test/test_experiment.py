@@ -72,3 +72,14 @@ def test_ideal_motor_loop_bounds_the_paper_method():
     ideal = ex.ideal_motor_run(joint, case, controller, gains.gain('exact', 1.0), ref)
     assert abs(servo_delay_50(ref.t, ref.position, ideal)) < 1e-3    # < 1 ms: no servo delay left
     assert np.max(np.abs(ideal - ref.position)) < math.radians(0.05)
+
+
+def test_summary_without_conventional_rows_says_n_a_instead_of_failing():
+    """``fj-sim joint-step --methods robust_ff``: no baseline to reduce against."""
+    joint = ex.load_robot().joints[0]
+    row = dict(inertia_ratio=1.0, inertia_error=0.0, stiffness_error=0.0, method='robust_ff',
+               servo_delay_ms=1.0, settling_ms=50.0, peak_torque_nm=40.0, residual_deg=0.01,
+               residual_oscillation_deg=0.002, overshoot_deg=0.0, zeta_min=0.3)
+    table = ex.summary_table([row], joint, ('robust_ff',))
+    line = table.splitlines()[-1]
+    assert line.startswith('| robust_ff | n/a | n/a | 50 | 40.0 (limit 75)')
