@@ -2,8 +2,11 @@
 
 * :func:`previous_controller_step` / :func:`previous_plant_step`: ``JointController.step``
   and ``JointPlant.step`` of before the fast paths, verbatim, as functions of the objects
-  (their attributes are unchanged). They are the timing reference for "before" and an
-  oracle: :func:`check_identical` asserts that today's steps give the same bits.
+  (their attributes are unchanged). They are the timing reference for "before";
+  :func:`previous_controller_step` is also an oracle: :func:`check_identical` asserts that
+  today's controller step gives the same bits. (The plant's friction has since become
+  implicit -- different maths, see ``fj_plant_sim.joint_plant`` -- so the old plant step is
+  a timing reference only.)
 * :func:`per_joint_baseline`: the straightforward implementation a reader would write
   first, one joint at a time in a Python loop (numpy for the 5-state observer, Python
   floats for the rest), with the same maths as ``JointController.step``: observer,
@@ -22,7 +25,8 @@ import math
 import numpy as np
 
 from fj_control.core.input_modification import modified_reference
-from fj_plant_sim.joint_plant import FRICTION_SMOOTHING
+
+FRICTION_SMOOTHING = 1e-3   # [rad/s] the old plant's explicit friction band (timing reference)
 
 
 def previous_controller_step(self, motor_angle, ref_position, ref_velocity, ref_acceleration,
@@ -138,7 +142,8 @@ def per_joint_baseline(ctrl):
 
 
 def check_identical(make_controller, make_plant, inputs) -> None:
-    """Run today's and the previous steps side by side in closed loop; assert equal bits.
+    """Run today's and the previous controller step side by side, each in closed loop with
+    its own copy of today's plant; assert equal bits (torques, plant and controller states).
 
     ``make_controller()`` / ``make_plant()`` build fresh objects; ``inputs`` is a list of
     ``(p, v, a, j)`` reference samples. Raises AssertionError at the first difference.
@@ -149,7 +154,7 @@ def check_identical(make_controller, make_plant, inputs) -> None:
         t_new = new_c.step(new_p.measured_motor_angle, p, v, a, j)
         t_old = previous_controller_step(old_c, old_p.measured_motor_angle, p, v, a, j)
         new_p.step(t_new)
-        previous_plant_step(old_p, t_old)
+        old_p.step(t_old)
         assert np.array_equal(t_new, t_old) and np.array_equal(new_p.x, old_p.x) and \
             np.array_equal(new_c.get_state(), old_c.get_state()), f'steps differ at tick {i}'
 

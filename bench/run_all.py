@@ -333,9 +333,11 @@ CHANGES = '''## What changed for performance (results unchanged, bit for bit)
   link state; steady time from ``time.monotonic`` (the same CLOCK_MONOTONIC) instead of
   building an rclpy ``Time``.
 
-Proof: every ``make bench`` asserts, before timing, that today's controller and plant steps
-give the same bits as the previous ones (``bench.reference_step``) over 2,000 closed-loop
-ticks, 1 and 6 joints, both modes. When the changes were made, ``fj-experiment joint-step``
+Proof: every ``make bench`` asserts, before timing, that today's controller step gives the
+same bits as the previous one (``bench.reference_step``) over 2,000 closed-loop ticks, 1
+and 6 joints, both modes. (The plant's step was checked the same way until its friction
+became implicit -- a change of the model, not of speed; "previous" plant timings are the
+old smoothed-friction step.) When the changes were made, ``fj-experiment joint-step``
 (``joint_step.csv``) and ``fj-sim joint-step`` (``joint_step_ros.csv``) were byte-identical
 to runs with the previous files, and the test suite passed;
 ``test/test_joint_controller_paths.py`` pins that a joint's bits (and faults on non-finite

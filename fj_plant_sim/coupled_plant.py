@@ -15,8 +15,12 @@ body algorithm: ``q'' = M^-1 (tau_L - C q' - g)`` in one O(n) pass, about 2 us),
 than forming and solving with ``M``.
 
 What the plant adds to the model, as :class:`JointPlant` does: torque saturation at the
-drive, Coulomb friction smoothed over ``|w_m| < FRICTION_SMOOTHING`` and held over each
-fine step, and encoder quantisation of the measured motor angle.
+drive, Coulomb friction implicit per fine step (the ``|f| <= F_c`` that stops the motor by
+the end of the step if it can, else ``F_c`` against the motion), applied after the
+frictionless RK4 step as the motor's response to ``f`` held over ``h`` (``-f h/J_m`` in
+speed, ``-f h^2/(2 J_m)`` in angle; ``JointPlant`` has the exact response ``Gamma_h f``; a
+motor at rest that stays stuck keeps its angle),
+and encoder quantisation of the measured motor angle.
 
 Integration: classical RK4 at the fine step ``h = T / substeps`` with the torque held
 (ZOH) over the period. The fastest mode of the linearised coupled system (all six axes,
@@ -25,8 +29,7 @@ springs and dampers, over the flange-down workspace grid and the path of
 gives ``h |lambda| = 0.19``: far inside RK4's stability region (``|h lambda| < 2.8`` on
 the imaginary axis), with amplitude error per step ``~ (h w)^6 / 144 ~ 3e-7`` and phase
 error ``~ (h w)^5 / 120 ~ 2e-6`` rad. (Along the sec. 4.2 path, 16 substeps instead of 4
-change the link angles by < 1e-5 rad, mostly through the friction held per fine step, and
-the path error by < 0.001 mm.) One period costs about 0.2 ms (16 ``aba`` calls).
+change the path error by < 0.001 mm.) One period costs about 0.2 ms (16 ``aba`` calls).
 
 ``coupling=False`` replaces ``M(q)`` by ``diag(link_inertia)`` of the joints given (the
 configured inertia, times whatever ratio the caller applied with ``at_inertia``) and drops
@@ -45,7 +48,7 @@ import pinocchio
 
 from fj_control.core.params import JointParams
 from fj_control.core.robot_model import RobotModel
-from fj_plant_sim.joint_plant import FRICTION_SMOOTHING, PlantReadings
+from fj_plant_sim.joint_plant import PlantReadings
 
 GRAVITY_AXES = (1, 2)   # axis2 and axis3 (0-based): the axes that carry gravity
 
@@ -194,18 +197,27 @@ class CoupledRobotPlant(PlantReadings):
         th_m, w_m, q, qd = (self.x[:, i].copy() for i in range(4))
         f = self._derivative
         for _ in range(self.substeps):
-            u = tau - self.friction * np.clip(w_m / FRICTION_SMOOTHING, -1.0, 1.0)
-            k1 = f(th_m, w_m, q, qd, u)
+            th_m0, at_rest = th_m, w_m == 0.0
+            k1 = f(th_m, w_m, q, qd, tau)
             k2 = f(th_m + 0.5 * h * k1[0], w_m + 0.5 * h * k1[1], q + 0.5 * h * k1[2],
-                   qd + 0.5 * h * k1[3], u)
+                   qd + 0.5 * h * k1[3], tau)
             k3 = f(th_m + 0.5 * h * k2[0], w_m + 0.5 * h * k2[1], q + 0.5 * h * k2[2],
-                   qd + 0.5 * h * k2[3], u)
-            k4 = f(th_m + h * k3[0], w_m + h * k3[1], q + h * k3[2], qd + h * k3[3], u)
+                   qd + 0.5 * h * k2[3], tau)
+            k4 = f(th_m + h * k3[0], w_m + h * k3[1], q + h * k3[2], qd + h * k3[3], tau)
             c = h / 6.0
             th_m = th_m + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             w_m = w_m + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
             q = q + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
             qd = qd + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+            # implicit Coulomb friction on the frictionless step (splitting): a torque f held
+            # over h moves the motor by -f h/J_m in speed and -f h^2/(2 J_m) in angle (to
+            # O(h^3)); |f| <= F_c stops it exactly if it can (stick), else F_c opposes it
+            stop = w_m * self.jm / h
+            friction = np.clip(stop, -self.friction, self.friction)
+            stopped = (friction == stop) & (self.friction > 0)
+            w_m = np.where(stopped, 0.0, w_m - friction * (h / self.jm))
+            th_m = np.where(stopped & at_rest, th_m0,      # stuck at rest: it does not move
+                            th_m - friction * (0.5 * h * h / self.jm))
         self.x = np.column_stack([th_m, w_m, q, qd])
         self.time += self.period
 

@@ -4,13 +4,21 @@ Each joint is Eq. (1) with motor damping, spring damping and link damping (state
 ``[th_m, w_m, th_L, w_L]``), plus what the controller's model leaves out:
 
 - torque saturation at the drive (``|tau| <= torque_limit``);
-- Coulomb friction on the motor, ``-F_c sign(w_m)``, smoothed over ``|w_m| < w_eps``
-  so the fine step stays well posed; it is held constant over each fine step;
+- Coulomb friction on the motor, ``|f| <= F_c``, opposing motion, sticking at rest;
 - 20-bit motor encoder quantisation of the measured angle (floor to the count).
 
 Within one control period the torque is held (ZOH); the linear part is advanced by the
-exact transition of the fine step ``h = T / substeps`` (``Phi_h = e^{A h}``), so the only
-approximation is friction held over ``h``.
+exact transition of the fine step ``h = T / substeps``: ``x+ = Phi_h x + Gamma_h (tau - f)``.
+
+Friction is implicit in each fine step (the time-stepping of set-valued Coulomb friction,
+e.g. Acary & Brogliato, *Numerical Methods for Nonsmooth Dynamical Systems*, 2008): ``f``
+is held over the step and chosen against the motor speed at its *end*. With
+``w_free`` the end speed without friction, ``f = clip(w_free / Gamma_h[w], -F_c, F_c)``:
+if friction can stop the motor within the step it does, exactly (stick, ``w_m+ = 0``; a
+motor already at rest that stays stuck keeps its angle), otherwise it is ``F_c`` against
+the motion (slip). An explicit friction law smoothed over a
+small speed band would be stiff here (``F_c h / (w_eps J_m)`` ~ 10 for these motors) and
+chatter around zero speed.
 """
 from __future__ import annotations
 
@@ -22,7 +30,6 @@ import numpy as np
 from fj_control.core.model import plant_matrices, zoh
 from fj_control.core.params import JointParams
 
-FRICTION_SMOOTHING = 1e-3   # [rad/s] motor speed over which Coulomb friction ramps in
 
 
 class PlantReadings:
@@ -78,6 +85,7 @@ class JointPlant(PlantReadings):
         mats = [zoh(*plant_matrices(j), h) for j in self.joints]
         self.phi = np.stack([m[0] for m in mats])          # (N, 4, 4)
         self.gam = np.stack([m[1][:, 0] for m in mats])    # (N, 4)
+        self._stop_gain = 1.0 / self.gam[:, 1]   # torque per end speed it cancels (~ J_m / h)
 
     def set_joints(self, joints: Sequence[JointParams]) -> None:
         """Change the true parameters (e.g. the load inertia of a new pose), keeping the state."""
@@ -96,16 +104,25 @@ class JointPlant(PlantReadings):
         self.time = 0.0
 
     def step(self, torque: np.ndarray) -> None:
-        """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period."""
+        """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period, friction
+        implicit per fine step (module docstring)."""
         tau = np.asarray(torque, dtype=float)
         if not math.isfinite(tau.sum()):   # a finite sum: nothing to replace
             tau = np.nan_to_num(tau)
         tau = np.minimum(np.maximum(tau, -self.limit), self.limit)   # np.clip, cheaper
         self.applied_torque = tau
         x = self.x
+        stop_gain = self._stop_gain
         for _ in range(self.substeps):
-            ramp = np.minimum(np.maximum(x[:, 1] / FRICTION_SMOOTHING, -1.0), 1.0)
-            u = tau - self.friction * ramp
-            x = np.einsum('nij,nj->ni', self.phi, x) + self.gam * u[:, None]
+            free = np.einsum('nij,nj->ni', self.phi, x) + self.gam * tau[:, None]
+            stop = free[:, 1] * stop_gain
+            f = np.minimum(np.maximum(stop, -self.friction), self.friction)
+            stopped = (f == stop) & (self.friction > 0)
+            held = stopped & (x[:, 1] == 0.0)        # at rest and staying: it does not move
+            start = x
+            x = free - self.gam * f[:, None]
+            if stopped.any():
+                x[stopped, 1] = 0.0
+                x[held, 0] = start[held, 0]
         self.x = x
         self.time += self.period

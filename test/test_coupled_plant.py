@@ -28,12 +28,12 @@ def lossless(joints):
                                 coulomb_friction=0.0) for j in joints]
 
 
-def test_without_coupling_it_is_the_decoupled_joint_plant(joints, model):
-    # random torques up to 30 % of the limits for 0.5 s, friction included: RK4 at 0.25 ms
-    # against the exact transition of JointPlant at the same fine step
+def _largest_difference(joints, model, substeps=4):
+    """Largest |coupled(coupling=False) - JointPlant| per state column over 0.5 s of random
+    torques up to 30 % of the limits (RK4 against the exact transition, same fine step)."""
     tau = np.random.default_rng(1).uniform(-0.3, 0.3, (500, 6)) * [j.torque_limit for j in joints]
-    coupled = CoupledRobotPlant(joints, model, coupling=False)
-    plant = JointPlant(joints)
+    coupled = CoupledRobotPlant(joints, model, coupling=False, substeps=substeps)
+    plant = JointPlant(joints, substeps=substeps)
     coupled.reset(Q0)
     plant.reset(Q0)
     worst = np.zeros(4)
@@ -41,12 +41,27 @@ def test_without_coupling_it_is_the_decoupled_joint_plant(joints, model):
         coupled.step(u)
         plant.step(u)
         worst = np.maximum(worst, np.abs(coupled.x - plant.x).max(axis=0))
-    scale = np.abs(plant.x).max(axis=0)
-    assert scale[0] > 50 and scale[2] > 0.5          # the joints really moved
+    np.testing.assert_allclose(coupled.applied_torque, plant.applied_torque)
+    assert np.abs(plant.x[:, 0]).max() > 50 and np.abs(plant.x[:, 2]).max() > 0.5   # moved
+    return worst
+
+
+def test_without_coupling_it_is_the_decoupled_joint_plant(joints, model):
+    worst = _largest_difference([dataclasses.replace(j, coulomb_friction=0.0) for j in joints],
+                                model)
     assert worst[2] < 1e-8                           # link angle [rad]
     assert worst[3] < 1e-6                           # link velocity [rad/s]
     assert worst[0] < 1e-6 and worst[1] < 1e-4       # motor angle, velocity
-    np.testing.assert_allclose(coupled.applied_torque, plant.applied_torque)
+
+
+def test_with_friction_the_two_plants_converge_together(joints, model):
+    """Stick and slip make either friction step first order; the plants' friction responses
+    differ (``Gamma_h f`` exact vs ``f h / J_m`` after RK4), so they agree to O(h): 2e-6
+    rad of link angle at h = 0.25 ms, 4x less at 4x the substeps."""
+    coarse = _largest_difference(joints, model, 4)
+    fine = _largest_difference(joints, model, 16)
+    assert coarse[2] < 5e-6
+    assert fine[2] < coarse[2] / 3 and fine[0] < coarse[0] / 3
 
 
 def test_decoupled_plant_uses_the_given_link_inertia(joints, model):
