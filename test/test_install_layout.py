@@ -54,6 +54,7 @@ def test_layout_has_executables_share_files_and_the_ament_marker(prefix):
     assert {'robot.yaml', 'controller.yaml', 'plant.yaml'} <= {p.name for p in
                                                               (share / 'config').iterdir()}
     assert (share / 'launch' / 'sim.launch.py').is_file()
+    assert (share / 'urdf' / 'fj165.urdf').is_file()     # the coupled plant and gravity model
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' /
             'fj_control').is_file()
     assert (_site_packages(prefix) / 'fj_control' / 'core' / 'servo.py').is_file()
