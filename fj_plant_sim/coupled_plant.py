@@ -95,8 +95,7 @@ class CoupledRobotPlant(PlantReadings):
     def __init__(self, joints: Sequence[JointParams], model: RobotModel | None = None,
                  period: float = 1e-3, substeps: int = 4, quantise: bool = True,
                  coupling: bool = True, gravity: bool = True):
-        self.joints = tuple(joints)
-        self.n = len(self.joints)
+        self.n = len(joints)
         self.robot = model if model is not None else RobotModel()
         if self.n != self.robot.model.nv:
             raise ValueError(f'expected {self.robot.model.nv} joints, got {self.n}')
@@ -111,6 +110,11 @@ class CoupledRobotPlant(PlantReadings):
         if not self.gravity_on:
             self._model.gravity = pinocchio.Motion.Zero()
         self._data = self._model.createData()
+        self._take(joints)
+        self.reset()
+
+    def _take(self, joints: Sequence[JointParams]) -> None:
+        self.joints = tuple(joints)
 
         def column(name):
             return np.array([getattr(j, name) for j in self.joints], dtype=float)
@@ -124,7 +128,13 @@ class CoupledRobotPlant(PlantReadings):
         self.limit = column('torque_limit')
         self.friction = column('coulomb_friction')
         self.step_size = np.array([j.encoder_step for j in self.joints])
-        self.reset()
+
+    def set_joints(self, joints: Sequence[JointParams]) -> None:
+        """Change the per-axis parameters (e.g. a stiffness error), keeping the state, as
+        :meth:`JointPlant.set_joints`. The rigid-body model stays."""
+        if len(joints) != self.n:
+            raise ValueError(f'expected {self.n} joints, got {len(joints)}')
+        self._take(joints)
 
     # --- state --------------------------------------------------------------------------
 

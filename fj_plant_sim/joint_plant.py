@@ -86,6 +86,7 @@ class JointPlant(PlantReadings):
         self.phi = np.stack([m[0] for m in mats])          # (N, 4, 4)
         self.gam = np.stack([m[1][:, 0] for m in mats])    # (N, 4)
         self._stop_gain = 1.0 / self.gam[:, 1]   # torque per end speed it cancels (~ J_m / h)
+        self._has_friction = self.friction > 0
 
     def set_joints(self, joints: Sequence[JointParams]) -> None:
         """Change the true parameters (e.g. the load inertia of a new pose), keeping the state."""
@@ -112,12 +113,12 @@ class JointPlant(PlantReadings):
         tau = np.minimum(np.maximum(tau, -self.limit), self.limit)   # np.clip, cheaper
         self.applied_torque = tau
         x = self.x
-        stop_gain = self._stop_gain
+        stop_gain, driven = self._stop_gain, self.gam * tau[:, None]
         for _ in range(self.substeps):
-            free = np.einsum('nij,nj->ni', self.phi, x) + self.gam * tau[:, None]
+            free = np.einsum('nij,nj->ni', self.phi, x) + driven
             stop = free[:, 1] * stop_gain
             f = np.minimum(np.maximum(stop, -self.friction), self.friction)
-            stopped = (f == stop) & (self.friction > 0)
+            stopped = (f == stop) & self._has_friction
             held = stopped & (x[:, 1] == 0.0)        # at rest and staying: it does not move
             start = x
             x = free - self.gam * f[:, None]

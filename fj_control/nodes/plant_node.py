@@ -48,9 +48,8 @@ from sensor_msgs.msg import JointState
 
 from fj_control.core.params import JointParams
 from fj_control.core.robot_model import JOINTS as URDF_JOINTS
-from fj_control.core.robot_model import RobotModel
 from fj_control.core.servo import NS_PER_S, per_joint, validate_per_joint
-from fj_control.nodes import declare_robot, descriptor, run_node
+from fj_control.nodes import declare_robot, declare_robot_model, descriptor, run_node
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays, make_clock,
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
@@ -73,21 +72,6 @@ def true_joints(nominal: Sequence[JointParams], inertia_ratio, inertia_error,
     """The simulated joints: nominal at the pose's inertia, with the error corner applied."""
     return [j.at_inertia(float(r)).scaled(1.0 + float(ie), 1.0 + float(ke))
             for j, r, ie, ke in zip(nominal, inertia_ratio, inertia_error, stiffness_error)]
-
-
-def coupled_on_joints(plant: CoupledRobotPlant, joints: Sequence[JointParams]
-                      ) -> CoupledRobotPlant:
-    """``plant`` with new joint parameters (K, D_s, ...), same model and state (x, torque, t).
-
-    ``CoupledRobotPlant`` reads its per-axis arrays from the joints at construction, so
-    this builds a new one on the same ``RobotModel`` and carries the state over.
-    """
-    new = CoupledRobotPlant(joints, plant.robot, plant.period, plant.substeps, plant.quantise,
-                            coupling=plant.coupling, gravity=plant.gravity_on)
-    new.x = plant.x.copy()
-    new.applied_torque = np.array(plant.applied_torque, dtype=float)
-    new.time = plant.time
-    return new
 
 
 class PlantNode(Node):
@@ -122,7 +106,7 @@ class PlantNode(Node):
                 raise ValueError(reason)
             self._true[name] = per_joint(value, n, default, name)
         substeps = self.declare_parameter('substeps', 4, descriptor(
-            'fine steps per period (exact transition / coupled: RK4; friction held over each)',
+            'fine steps per period (exact transition / coupled: RK4; friction implicit in each)',
             read_only=True, low=1, high=1000, integer=True)).value
         quantise = self.declare_parameter('quantise', True, descriptor(
             'floor the encoder angle to the encoder count', read_only=True)).value
@@ -138,10 +122,7 @@ class PlantNode(Node):
         diag_period = self.declare_parameter('diagnostics_period', 1.0, descriptor(
             '/diagnostics publishing period [s] (steady time)', read_only=True,
             low=0.01, high=60.0)).value
-        urdf_file = self.declare_parameter('urdf_file', '', descriptor(
-            "coupled: robot URDF ('' = the package's urdf/fj165.urdf)", read_only=True)).value
-        payload_mass = self.declare_parameter('payload_mass', -1.0, descriptor(
-            "coupled: payload mass [kg] (< 0 = the URDF's)", read_only=True)).value
+        build_model = declare_robot_model(self)    # urdf_file, payload_mass (coupled only)
         gravity = self.declare_parameter('gravity', True, descriptor(
             'coupled: gravity acts on the links', read_only=True)).value
         preload = self.declare_parameter('preload', True, descriptor(
@@ -155,8 +136,8 @@ class PlantNode(Node):
         self.period_ns = round(period * NS_PER_S)
         start = per_joint(initial, n, 0.0, 'initial_position')
         if self.plant_model == 'coupled':
-            self.plant = self._coupled_plant(period, substeps, quantise, urdf_file,
-                                             payload_mass, gravity)
+            self.plant = CoupledRobotPlant(self._joints(), build_model(), period, substeps,
+                                           quantise, gravity=gravity)
             self.plant.reset(start, preload=preload)
         else:
             self.plant = JointPlant(self._joints(), period, substeps=substeps,
@@ -194,13 +175,6 @@ class PlantNode(Node):
         self.get_logger().info(f'plant up: {n} joints, {self.plant_model}, {self.sim_mode}, '
                                f'period {period * 1e3:g} ms')
 
-    def _coupled_plant(self, period: float, substeps: int, quantise: bool, urdf_file: str,
-                       payload_mass: float, gravity: bool) -> CoupledRobotPlant:
-        """The six-axis plant on ``RobotModel(urdf_file or default, payload_mass or URDF's)``."""
-        model = RobotModel(urdf_file or None, None if payload_mass < 0 else payload_mass)
-        return CoupledRobotPlant(self._joints(), model, period, substeps, quantise,
-                                 gravity=gravity)
-
     # --- true parameters --------------------------------------------------------------
 
     def _joints(self) -> list[JointParams]:
@@ -232,10 +206,7 @@ class PlantNode(Node):
         if changed:   # all validated: apply together
             joints = true_joints(self.robot.joints, new['inertia_ratio'], new['inertia_error'],
                                  new['stiffness_error'])
-            if self.plant_model == 'coupled':
-                self.plant = coupled_on_joints(self.plant, joints)
-            else:
-                self.plant.set_joints(joints)
+            self.plant.set_joints(joints)
             self._true = new
             self.get_logger().info('true plant parameters changed')
         return SetParametersResult(successful=True)
