@@ -14,8 +14,9 @@ controller:
     diagnostics_period: 1.0
     # gravity feedforward g(q_d)/r at the drive and deflection-compensated reference
     # q_d + g(q_d)/K from the robot model (urdf_file "" = urdf/fj165.urdf; payload_mass
-    # < 0 = the URDF's 165 kg) on the axes that carry gravity; [] = none
-    gravity_axes: [axis2, axis3]
+    # < 0 = the URDF's 165 kg) on these axes; [] = none. All six: g(q) is zero on an axis
+    # that carries no gravity (axis 1), and the wrist carries the payload's off flange-down
+    gravity_axes: [axis1, axis2, axis3, axis4, axis5, axis6]
     urdf_file: ""
     payload_mass: -1.0
     # robust_gain_override: [0.05]   # k for every joint instead of the schedule

@@ -303,7 +303,7 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
 
     Per method: the gain server at the start-pose design ratios ``M_ii(q_0)/link_inertia``
     (static, as ``path_experiment.simulate_path`` with ``pose_gain=False``), the controller
-    with the gravity feedforward on axes 2 and 3 (``gravity_axes``: the offline
+    with the gravity feedforward on every axis (``gravity_axes``: the offline
     ``gravity='drive'``), the plant node's coupled model starting in static equilibrium at
     the path's first pose; the path's joint reference goes out as one dense
     JointTrajectory, and the tool path error comes from the true link angles of
@@ -428,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = ros_path(args.out, robot, methods=tuple(args.methods),
                         offline=not args.no_offline)
         print('# sec. 4.2 path through ROS (lockstep, coupled plant, gravity feedforward on '
-              'axes 2-3) against the offline run of the same cases (pose_gain off)\n')
+              'every axis) against the offline run of the same cases (pose_gain off)\n')
         print(path_table(rows))
         print(f'\n{len(rows)} methods in {time.perf_counter() - start:.1f} s; table in '
               f'{args.out / "path_ros.csv"}')

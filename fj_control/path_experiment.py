@@ -48,8 +48,9 @@ followed by the tool point (payload centre) with the flange pointing down. Pipel
    over the inertia the path visits (:class:`DesignGrid`; one design costs ~16 ms, too
    much to redesign online every tick), carrying the state over (for the conventional
    form, whose integrator holds the whole command, with a bumpless integrator re-set).
-5. **Gravity** (:func:`simulate_path`): ``g(q_d)/r`` on axes 2 and 3 (the model's gravity
-   at the reference pose through the gear), by default added at the drive with the link
+5. **Gravity** (:func:`simulate_path`): ``g(q_d)/r`` on every axis (the model's gravity
+   at the reference pose through the gear; along the flange-down path only axes 2 and 3
+   carry any), by default added at the drive with the link
    reference shifted by the spring twist ``g(q_d)/K`` (deflection compensation), so that
    the observers, which know no gravity, see their own model; the same for every method
    (the shapers: at the shaped pose). ``gravity='offset'`` passes it as the controller's
@@ -78,11 +79,11 @@ from scipy.spatial import cKDTree
 from .core import peers
 from .core.joint_controller import JointController, JointDesign, design_joint
 from .core.params import JointParams, RobotConfig, load_robot
-from .core.gravity import GravityFeedforward
+from .core.gravity import GRAVITY_AXES, GravityFeedforward
 from .core.robot_model import JOINTS, POSES, RobotModel
 from .core.schedule import GainSchedule
 from .experiment import SETUPS, GainBook, MethodSetup, write_csv as write_table
-from fj_plant_sim.coupled_plant import GRAVITY_AXES, CoupledRobotPlant
+from fj_plant_sim.coupled_plant import CoupledRobotPlant
 
 PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff', 'ppi_ff',
                 'shaper_zv', 'shaper_zvd', 'conventional_posesched', 'robust_ff_posesched')
@@ -750,7 +751,7 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
     plant = CoupledRobotPlant(joints, model, period, coupling=coupling)
     plant.reset(ref.q[0], preload=True)
     ctrl.reset(plant.measured_motor_angle)
-    feedforward = GravityFeedforward(model, joints, [JOINTS[i] for i in gravity_axes])
+    feedforward = GravityFeedforward(model, joints, gravity_axes)
     offset = np.array([feedforward.torque(q) for q in ref.q])
     position, velocity, acceleration, jerk = ref.q, ref.qd, ref.qdd, ref.qddd
     if gravity == 'drive':        # the controller node's compensation (core.gravity)
@@ -817,8 +818,8 @@ def coupled_loop_damping(method: str, q, model: RobotModel, joints, robot: Robot
     ctrl.reset(plant.motor_angle)
     ctrl.limit = np.full(ctrl.n, np.inf)
     plant.limit = np.full(plant.n, np.inf)
-    offset = plant.gravity_compensation(q, gravity_axes)
-    target = q + offset * plant.r / plant.k
+    feedforward = GravityFeedforward(model, joints, gravity_axes)
+    offset, target = feedforward.torque(q), q + feedforward.twist(q)
     theta_m0 = ctrl.theta_m0.copy()
     zero = np.zeros(plant.n)
     n_plant = plant.x.size

@@ -50,7 +50,6 @@ from fj_control.core.params import JointParams
 from fj_control.core.robot_model import RobotModel
 from fj_plant_sim.joint_plant import PlantReadings
 
-GRAVITY_AXES = (1, 2)   # axis2 and axis3 (0-based): the axes that carry gravity
 
 
 def gravity_compensation(model: RobotModel, q, gear_ratio, axes: Sequence[int] | None = None
@@ -163,8 +162,8 @@ class CoupledRobotPlant(PlantReadings):
         return pinocchio.computeGeneralizedGravity(self._model, self._data,
                                                    np.asarray(q, dtype=float)).copy()
 
-    def gravity_compensation(self, q, axes: Sequence[int] | None = GRAVITY_AXES) -> np.ndarray:
-        """Motor torque ``g(q)/r`` on ``axes`` (default axis2, axis3; None: all), zero elsewhere."""
+    def gravity_compensation(self, q, axes: Sequence[int] | None = None) -> np.ndarray:
+        """Motor torque ``g(q)/r`` on ``axes`` (0-based; None: all), zero elsewhere."""
         tau = self.gravity_torque(q) / self.r
         if axes is not None:
             mask = np.zeros(self.n, dtype=bool)

@@ -7,7 +7,7 @@ import pytest
 
 from fj_control.core.params import load_robot
 from fj_control.core.robot_model import POSES, RobotModel
-from fj_plant_sim.coupled_plant import GRAVITY_AXES, CoupledRobotPlant, gravity_compensation
+from fj_plant_sim.coupled_plant import CoupledRobotPlant, gravity_compensation
 from fj_plant_sim.joint_plant import JointPlant
 
 Q0 = POSES['iii']
@@ -114,12 +114,13 @@ def test_gravity_compensation_holds_the_pose(joints, model):
 
 def test_gravity_compensation_is_g_over_r_on_the_gravity_axes(joints, model):
     r = np.array([j.gear_ratio for j in joints])
-    tau = gravity_compensation(model, Q0, r, GRAVITY_AXES)
+    tau = gravity_compensation(model, Q0, r, (1, 2))
     g = model.gravity(Q0)
     np.testing.assert_allclose(tau[[1, 2]], g[[1, 2]] / r[[1, 2]])
     assert np.all(tau[[0, 3, 4, 5]] == 0.0)
     plant = CoupledRobotPlant(joints, model)
-    np.testing.assert_allclose(plant.gravity_compensation(Q0), tau)
+    np.testing.assert_allclose(plant.gravity_compensation(Q0, (1, 2)), tau)
+    np.testing.assert_allclose(plant.gravity_compensation(Q0), g / r)       # default: all
     assert np.all(CoupledRobotPlant(joints, model, gravity=False).gravity_compensation(Q0) == 0)
 
 

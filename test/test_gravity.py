@@ -17,7 +17,8 @@ def ff(robot, model):
     return GravityFeedforward(model, robot.joints)
 
 
-def test_torque_and_twist_are_g_over_r_and_g_over_k_on_axes_2_and_3(ff, robot, model):
+def test_torque_and_twist_are_g_over_r_and_g_over_k_on_the_given_axes(robot, model):
+    ff = GravityFeedforward(model, robot.joints, ('axis2', 'axis3'))
     g = model.gravity(Q0)
     r = np.array([j.gear_ratio for j in robot.joints])
     k = np.array([j.stiffness for j in robot.joints])
@@ -26,7 +27,12 @@ def test_torque_and_twist_are_g_over_r_and_g_over_k_on_axes_2_and_3(ff, robot, m
     np.testing.assert_allclose(ff.twist(Q0), expected / k, rtol=0, atol=1e-15)
     assert abs(g[1]) > 1000.0 and ff.torque(Q0)[0] == 0.0 and ff.torque(Q0)[3] == 0.0
     plant = CoupledRobotPlant(robot.joints, model, robot.controller.period)
-    np.testing.assert_allclose(ff.torque(Q0), plant.gravity_compensation(Q0), atol=1e-12)
+    np.testing.assert_allclose(ff.torque(Q0), plant.gravity_compensation(Q0, (1, 2)), atol=1e-12)
+    every = GravityFeedforward(model, robot.joints)        # default: all six axes
+    np.testing.assert_allclose(every.torque(Q0), plant.gravity_compensation(Q0), atol=1e-12)
+    q = POSES['iii'].copy()
+    q[4] = 0.0                                            # wrist straight: payload off axis 5
+    assert abs(every.torque(q)[4]) > 1.0 and every.torque(q)[0] == 0.0
 
 
 def test_at_rest_the_shift_is_the_twist_and_no_derivative(ff):
@@ -68,7 +74,7 @@ def test_shifted_derivatives_follow_the_chain_rule_along_a_known_motion(ff):
         np.testing.assert_allclose(out.jerk - j, w3, rtol=0, atol=1e-2 * np.abs(w3).max())
         np.testing.assert_array_equal(out.position, q(t) + ff.twist(q(t)))
         assert np.abs(w1[1]) > 1e-5          # the test has something to check
-        assert np.all(out.velocity[[0, 3, 4, 5]] == v[[0, 3, 4, 5]])   # uncompensated axes
+        assert abs(out.velocity[0] - v[0]) < 1e-12 and abs(out.jerk[0] - j[0]) < 1e-9  # axis 1
 
 
 def test_link_from_motor_inverts_the_shift(ff):
@@ -88,7 +94,7 @@ def test_rejects_a_robot_that_is_not_the_model(robot, model):
 @pytest.mark.parametrize('mode', ['conventional', 'robust_ff'])
 def test_servo_holds_the_arm_against_gravity(robot, model, ff, mode):
     """Coupled plant preloaded at pose iii, the servo with the feedforward: the first torque
-    is g/r on axes 2-3 (zero error elsewhere), and 0.5 s of hold keeps the links within
+    is g/r (zero error), and 0.5 s of hold keeps the links within
     two encoder counts' worth of link angle of where they started."""
     period = robot.controller.period
     plant = CoupledRobotPlant(robot.joints, model, period)

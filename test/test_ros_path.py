@@ -1,7 +1,7 @@
 """Sec. 4.2 through the ROS nodes (lockstep) gives the offline path errors within 2 %.
 
 ``bringup.ros_path``: the path's joint reference as one dense JointTrajectory, the
-controller node with its gravity feedforward on axes 2-3 (``gravity_axes``), the gain
+controller node with its gravity feedforward on every axis (``gravity_axes``), the gain
 server at the start-pose design ratios, and the plant node's coupled six-axis model
 starting in static equilibrium; the tool path error from LINK_STATE_TRUE against
 ``path_experiment.simulate_path`` on the same cases (``pose_gain=False``: the gain server

@@ -1,7 +1,8 @@
 """Gravity feedforward at the drive, with deflection compensation of the link reference.
 
 The decentralised joint controllers and their observers model no gravity. On an axis that
-carries gravity (axes 2 and 3 of the robot), in static equilibrium the spring holds the
+carries gravity (axes 2 and 3 of the robot, and the wrist axes with the payload unless the
+flange points straight down), in static equilibrium the spring holds the
 link, ``K th_s = g(q)``, which takes the motor torque ``g(q)/r``. :class:`GravityFeedforward`
 supplies both halves of that from the *reference* pose ``q_d`` (known ahead, noise-free):
 
@@ -32,7 +33,9 @@ from .params import JointParams
 from .robot_model import JOINTS, RobotModel
 
 DIFFERENCE_STEP = 0.005   # s: step h of the central differences along the Taylor polynomial
-GRAVITY_AXES = ('axis2', 'axis3')   # the axes of the reference robot that carry gravity
+#: Compensated by default: every axis (g is zero on one that carries no gravity, as axis 1;
+#: axes 4-6 carry the payload's whenever the flange is not vertical).
+GRAVITY_AXES = JOINTS
 
 
 class GravityCompensatedReference(NamedTuple):
