@@ -204,12 +204,14 @@ def make_can_nodes(context, robot: RobotConfig, sync_mode: str = 'lockstep',
                    controller_params: Sequence[Parameter] = (),
                    gain_params: Sequence[Parameter] = (), param_files: Sequence[Path] = (),
                    defaults: dict | None = None, autostart: bool = True, tap: bool = False,
-                   services: bool = True) -> CanSystem:
+                   services: bool = True, transport_delay: int = 1) -> CanSystem:
     """Gain server, controller and CAN bridge for ``robot`` over simulated drives.
 
     ``plant_joints`` are the true joints (default: the nominal ones). In lockstep the
     bridge and drives share a :class:`ManualClock` and the controller uses /clock; in
-    ``timer`` mode both run on the monotonic clock.
+    ``timer`` mode both run on the monotonic clock. ``transport_delay`` is the
+    controller's ``transport_delay_periods``: 1 (default) tells it that a torque acts one
+    SYNC after it was computed, as it does here (CST); 0 runs it unaware.
     """
     joints, channels = bridge_joints(robot, defaults)
     plant_joints = list(plant_joints or robot.joints)
@@ -230,7 +232,9 @@ def make_can_nodes(context, robot: RobotConfig, sync_mode: str = 'lockstep',
     try:
         gain = GainServerNode(parameter_overrides=base + list(gain_params), **common)
         controller = ControllerNode(parameter_overrides=base + modes + [
-            Parameter('use_sim_time', value=lockstep)] + list(controller_params), **common)
+            Parameter('use_sim_time', value=lockstep),
+            Parameter('transport_delay_periods', value=int(transport_delay))]
+            + list(controller_params), **common)
         bridge = CanBridgeNode(
             buses={c: b.bus for c, b in buses.items()}, clock=clock, sleep=sleep,
             parameter_overrides=bridge_overrides(joints, channels, period, sync_mode, autostart),
@@ -257,8 +261,9 @@ class CanRun:
 
 def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook,
                cache_file: Path | None = None, timeout: float = 300.0,
-               tap: bool = False) -> CanRun:
-    """One method through controller -> CAN -> simulated drives -> controller, lockstep."""
+               tap: bool = False, transport_delay: int = 1) -> CanRun:
+    """One method through controller -> CAN -> simulated drives -> controller, lockstep
+    (``transport_delay``: the controller's ``transport_delay_periods``)."""
     mode, exact = METHOD_MODES[method]
     n = len(corners)
     vrobot = virtual_robot(robot, n)
@@ -279,7 +284,7 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
                             [c[2] for c in corners])
         system = make_can_nodes(context, vrobot, 'lockstep', mode, plant, controller_params,
                                 gain_params, defaults={}, autostart=False, tap=tap,
-                                services=False)
+                                services=False, transport_delay=transport_delay)
         recorder = Recorder(names, context=context, start_parameter_services=False)
         nodes = system.nodes + [recorder]
         for node in nodes:
@@ -322,13 +327,14 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
 def can_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=ROS_METHODS,
                    jerk: float = ex.DEFAULT_JERK, corners=((1.0, 0.0, 0.0),),
                    damping: bool = True, cache_file: Path | None = None, tap: bool = False,
-                   runs: dict | None = None) -> list[dict]:
+                   runs: dict | None = None, transport_delay: int = 1) -> list[dict]:
     """Sec. 4.1 over CAN (lockstep): one row per case, as ``experiment.joint_step``.
 
     Default: the nominal axis-1 case. Per method one controller and one bridge of N
     virtual joints (copies of axis 1, one per corner), each a simulated drive on one
     virtual bus. Writes ``out/joint_step_can.csv`` when ``out`` is given; ``runs``
-    (a dict) receives each method's :class:`CanRun`.
+    (a dict) receives each method's :class:`CanRun`. ``transport_delay`` 1 (default): the
+    controller compensates the one-SYNC CST delay; 0: it runs unaware of it.
     """
     robot = robot or load_robot()
     joint, controller = robot.joints[0], robot.controller
@@ -339,7 +345,8 @@ def can_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
         cache_file = Path(out) / 'gain_schedule_can.json'
     rows = []
     for method in methods:
-        result = run_method(method, robot, corners, ref, gains, cache_file, tap=tap)
+        result = run_method(method, robot, corners, ref, gains, cache_file, tap=tap,
+                            transport_delay=transport_delay)
         if runs is not None:
             runs[method] = result
         for i, (ratio, ie, ke) in enumerate(corners):
@@ -397,7 +404,10 @@ def run(sync_mode: str, mode: str | None = None) -> int:
     robot = load_robot(files[0]) if files else load_robot()
     system = None
     try:
-        system = make_can_nodes(None, robot, sync_mode, mode, param_files=files)
+        # the simulated drives are decoupled joints without gravity: no gravity feedforward
+        no_gravity = [Parameter('gravity_feedforward', value=False)]
+        system = make_can_nodes(None, robot, sync_mode, mode, controller_params=no_gravity,
+                                param_files=files)
         channels = ', '.join(f'{c} ({len(b.drives.drives)} drives)'
                              for c, b in system.buses.items())
         system.bridge.get_logger().info(
@@ -429,6 +439,9 @@ def main(argv: list[str] | None = None) -> int:
                       choices=list(ROS_METHODS))
     step.add_argument('--grid', action='store_true',
                       help='all 45 poses x corners (default: the nominal case)')
+    step.add_argument('--unaware', action='store_true',
+                      help='controller without transport-delay compensation '
+                           '(transport_delay_periods 0)')
     args = parser.parse_args(argv)
     if args.command in (None, 'run'):
         return run('timer' if getattr(args, 'realtime', False) else 'lockstep',
@@ -438,10 +451,11 @@ def main(argv: list[str] | None = None) -> int:
     corners = default_corners() if args.grid else [(1.0, 0.0, 0.0)]
     start = time.perf_counter()
     rows = can_joint_step(args.out, robot, methods=tuple(args.methods), jerk=args.jerk,
-                          corners=corners)
+                          corners=corners, transport_delay=0 if args.unaware else 1)
     elapsed = time.perf_counter() - start
-    print(f'# sec. 4.1 joint step over CAN (lockstep, simulated CiA 402 drives): axis 1, '
-          f'{ex.MOVE_DEG:g} deg, jerk-limited at {args.jerk:g} rad/s^3\n')
+    print(f'# sec. 4.1 joint step over CAN (lockstep, simulated CiA 402 drives, controller '
+          f'{"unaware of" if args.unaware else "compensating"} the one-SYNC CST delay): '
+          f'axis 1, {ex.MOVE_DEG:g} deg, jerk-limited at {args.jerk:g} rad/s^3\n')
     print(comparison_table(rows, offline_rows(rows, robot, args.jerk)))
     if 'conventional' in args.methods:
         print()

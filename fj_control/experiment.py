@@ -90,8 +90,10 @@ def grid(methods=METHODS, ratios=RATIOS, errors=ERRORS) -> list[Case]:
     return [Case(r, ie, ke, m) for r in ratios for ie in errors for ke in errors for m in methods]
 
 
-def build_controller(cases, joint, controller, gains: GainBook) -> JointController:
-    """One batched controller: per case, the design at its assumed inertia and its method."""
+def build_controller(cases, joint, controller, gains: GainBook,
+                     transport_delay: int = 0) -> JointController:
+    """One batched controller: per case, the design at its assumed inertia and its method
+    (``transport_delay``: periods between computing and applying a torque, 0 or 1)."""
     designs, mods, ks, ffs, cache = [], [], [], [], {}
     for case in cases:
         setup = SETUPS[case.method]
@@ -104,7 +106,7 @@ def build_controller(cases, joint, controller, gains: GainBook) -> JointControll
         mods.append(setup.modification)
         ffs.append(setup.feedforward)
         ks.append(gains.gain(setup.gain, case.inertia_ratio))
-    return JointController(designs, mods, ks, ffs)
+    return JointController(designs, mods, ks, ffs, transport_delay=transport_delay)
 
 
 def true_joint(joint: JointParams, case: Case) -> JointParams:

@@ -42,7 +42,9 @@ def generate_launch_description():
         Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
              output='screen', parameters=[robot, controller]),
         Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
-             parameters=[robot, controller, {'mode': LaunchConfiguration('mode')}]),
+             # CST: the torque sent after SYNC k acts from SYNC k + 1
+             parameters=[robot, controller, {'mode': LaunchConfiguration('mode'),
+                                             'transport_delay_periods': 1}]),
         Node(package=PACKAGE, executable='can_bridge_node', name='can_bridge', output='screen',
              parameters=[bridge]),
     ])

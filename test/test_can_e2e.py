@@ -6,9 +6,10 @@ python-can's virtual bus (``fj_control.bringup_can``). Against the offline exper
 (``fj_control.experiment``, no ROS, no CAN) three things differ: the target torque is
 quantised to 1 per mille of the rated torque, positions travel as encoder counts (exact
 here), and a CST drive applies a torque at the SYNC after the one whose position it
-answers (one period of transport delay). So: servo delay and settling time within 5 %
-of the offline run; and, exactly, the CAN run is the offline loop with those two
-changes, written out independently below.
+answers (one period of transport delay), which the controller compensates
+(``transport_delay_periods`` 1: state predicted one period ahead, reference sampled
+there). So: servo delay and settling time within 5 % of the offline run; and, exactly, the
+CAN run is the offline loop with those changes, written out independently below.
 """
 import numpy as np
 import pytest
@@ -72,15 +73,17 @@ def test_frames_on_the_bus_carry_the_published_torques(runs, method):
 
 
 def _offline_with_can_timing(method, ref):
-    """Oracle: the offline loop, torque quantised to per mille and applied one period late."""
+    """Oracle: the offline loop, torque quantised to per mille and applied one period late,
+    by the controller that knows it (prediction, reference of the next sample)."""
     case = ex.Case(*NOMINAL, method)
     gains = ex.GainBook(JOINT, CONTROLLER)
-    controller = ex.make_controller([case], JOINT, CONTROLLER, gains)
+    controller = ex.build_controller([case], JOINT, CONTROLLER, gains, transport_delay=1)
     plant = JointPlant([ex.true_joint(JOINT, case)], CONTROLLER.period)
     link, previous = np.empty(len(ref.t)), np.zeros(1)
     for i in range(len(ref.t)):
-        tau = controller.step(plant.measured_motor_angle, ref.position[i], ref.velocity[i],
-                              ref.acceleration[i], ref.jerk[i])
+        k = min(i + 1, len(ref.t) - 1)            # the torque of sample i acts at i + 1
+        tau = controller.step(plant.measured_motor_angle, ref.position[k], ref.velocity[k],
+                              ref.acceleration[k], ref.jerk[k])
         plant.step(previous)
         previous = codec.permille_to_torque(codec.torque_to_permille(
             tau, RATED, JOINT.torque_limit), RATED)

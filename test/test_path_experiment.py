@@ -304,8 +304,8 @@ def test_design_grid_install_gives_the_design_built_there(robot, small_grid):
     for name in pe.DESIGN_ARRAYS:
         np.testing.assert_array_equal(getattr(ctrl, name), getattr(there, name), err_msg=name)
     # every other per-joint array of the controller is state or a method number, not design
-    state = {'x_hat', 'iota', 'torque', 'theta_m0', 'theta_f', 's', 'fault', 'modification',
-             'robust_gain', 'feedforward'}
+    state = {'x_hat', 'iota', 'torque', 'pending', 'theta_m0', 'theta_f', 's', 'fault',
+             'modification', 'robust_gain', 'feedforward'}
     per_joint = {k for k, v in vars(ctrl).items() if isinstance(v, np.ndarray)}
     assert per_joint - state == set(pe.DESIGN_ARRAYS)
 

@@ -24,6 +24,13 @@ link reference::
     w_m,ref  = r (w_d + w_s,ref),   a_m,ref = r a_d
     tau_ff   = J_m a_m,ref + B_m w_m,ref + (K^/r) th_s,ref + (D_s/r) w_s,ref
     tau      = tau_ff - k . [iota, th_m - th_f, w_m - w_m,ref, th_s - th_s,ref, w_L - w_d]
+
+``transport_delay=1`` is for drives that apply a torque one period after it was computed
+(CiA 402 CST: the torque sent after SYNC k acts from SYNC k + 1). The observer then
+predicts with the torque the drive actually applied, and the control law acts on the state
+predicted to when the new torque takes effect, ``x(k+1|k) = Phi x(k|k) + Gamma u(k-1)``
+(a discrete Smith predictor), with the reference of that time (the caller samples it one
+period ahead). On the exact model the loop is then the undelayed one, tick for tick.
 """
 from __future__ import annotations
 
@@ -144,9 +151,13 @@ class JointController:
     """
 
     def __init__(self, designs: Sequence[JointDesign], modification: Sequence[float],
-                 robust_gain: Sequence[float], feedforward: Sequence[float] | float = 0.0):
+                 robust_gain: Sequence[float], feedforward: Sequence[float] | float = 0.0,
+                 transport_delay: int = 0):
         self.n = len(designs)
         self.period = designs[0].period
+        if transport_delay not in (0, 1):
+            raise ValueError(f'transport_delay must be 0 or 1 periods, got {transport_delay!r}')
+        self.transport_delay = int(transport_delay)
         self.phi = np.stack([d.phi for d in designs])
         self.gamma = np.stack([d.gamma for d in designs])
         self.obs_gain = np.stack([d.observer_gain for d in designs])
@@ -183,12 +194,17 @@ class JointController:
         self.iota = np.zeros(self.n)
         self.theta_m0 = motor_angle.copy()
         self.torque = np.zeros(self.n)
+        self.pending = np.zeros(self.n)
         self.theta_f = motor_angle.copy()
         self.s = np.zeros(self.n)
 
     def get_state(self) -> np.ndarray:
-        """Dynamic state per joint as rows ``[x_hat (5), torque, iota]`` (N, 7)."""
-        return np.column_stack([self.x_hat, self.torque, self.iota])
+        """Dynamic state per joint as rows ``[x_hat (5), torque, iota]`` (N, 7), with a
+        transport delay ``[..., pending]`` (N, 8)."""
+        columns = [self.x_hat, self.torque, self.iota]
+        if self.transport_delay:
+            columns.append(self.pending)
+        return np.column_stack(columns)
 
     def set_state(self, state: np.ndarray) -> None:
         """Inverse of :meth:`get_state`."""
@@ -196,6 +212,8 @@ class JointController:
         self.x_hat = state[:, :5].copy()
         self.torque = state[:, 5].copy()
         self.iota = state[:, 6].copy()
+        if self.transport_delay:
+            self.pending = state[:, 7].copy()
 
     @property
     def link_angle(self) -> np.ndarray:
@@ -225,6 +243,9 @@ class JointController:
         derived = self._derived
         if not derived.current(self):
             derived = self._derived = _Derived(self)
+        if self.transport_delay:
+            return self._delayed_tick(derived, motor_angle, ref_position, ref_velocity,
+                                      ref_acceleration, ref_jerk, torque_offset)
         if derived.plain:
             out = self._plain_tick(derived, motor_angle, ref_position, ref_velocity,
                                    ref_acceleration, ref_jerk, torque_offset)
@@ -244,6 +265,35 @@ class JointController:
                    ref_jerk, torque_offset):
         """Steps 1-3 as written (the general case: any mix of methods in the batch)."""
         pred, theta_l = self._observe(motor_angle)
+        return self._control(derived, pred, theta_l, motor_angle, ref_position, ref_velocity,
+                             ref_acceleration, ref_jerk, torque_offset)
+
+    def _delayed_tick(self, derived, motor_angle, ref_position, ref_velocity, ref_acceleration,
+                      ref_jerk, torque_offset):
+        """Steps 1-3 for a drive that applies each torque one period after it was computed.
+
+        Over the last period the drive applied the command of two ticks ago (``torque``),
+        and over the next it applies the previous one (``pending``); the new command acts
+        from the next tick on. So: observe with the applied torque, ``x(k|k)``; predict to
+        when the new command takes effect, ``x(k+1|k) = Phi x(k|k) + Gamma pending``; and
+        run the control law on that prediction (its motor angle in the position loop too)
+        with the reference of that time, which the caller samples one period ahead. On the
+        exact model this is the undelayed loop, tick for tick (``test_transport_delay``).
+        """
+        filtered, _ = self._observe(motor_angle)
+        ahead = np.einsum('nij,nj->ni', self.phi, filtered) + self.gamma * self.pending[:, None]
+        theta_l = ahead[:, 0] / self.r - ahead[:, 2]
+        out = self._control(derived, ahead, theta_l, ahead[:, 0], ref_position, ref_velocity,
+                            ref_acceleration, ref_jerk, torque_offset)
+        # _finish stored the prediction and the new command: keep x(k|k) for the next
+        # observer step; the new command waits one period behind the pending one
+        self.x_hat = filtered
+        self.torque, self.pending = self.pending, self.torque
+        return out
+
+    def _control(self, derived, pred, theta_l, motor_angle, ref_position, ref_velocity,
+                 ref_acceleration, ref_jerk, torque_offset):
+        """Steps 2-3 on the estimate ``pred`` (link angle ``theta_l``) and ``motor_angle``."""
         # 2. motor reference
         theta_f, s = modified_reference(theta_l, pred[:, 3], ref_position, ref_velocity,
                                         ref_acceleration, self.r, self.stiffness, self.inertia,

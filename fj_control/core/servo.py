@@ -475,6 +475,10 @@ class Servo:
     settings : live settings (mode, slopes, override, thresholds); validated.
     schedules : the controller's own gain schedules (fallback until the gain server
         speaks); built on first need if not given.
+    transport_delay : periods between a tick and the drive applying its torque (0, or 1 for
+        CiA 402 CST over CAN, where the torque of SYNC k acts from SYNC k + 1). With 1 the
+        controller predicts its state to that time (``JointController`` transport delay)
+        and the reference is sampled one period after the tick's stamp.
     gravity : optional ``fj_control.core.gravity.GravityFeedforward``: each tick adds its
         ``g(q_d)/r`` to the controller's torque (before the final limit) and hands the
         controller the deflection-compensated reference; the hold position at start and
@@ -482,7 +486,7 @@ class Servo:
     """
 
     def __init__(self, robot: RobotConfig, settings: ServoSettings | None = None,
-                 schedules: ScheduleSet | None = None, gravity=None):
+                 schedules: ScheduleSet | None = None, gravity=None, transport_delay: int = 0):
         self.robot = robot
         self.joints = robot.joints
         self.names = robot.names
@@ -493,6 +497,9 @@ class Servo:
         reason = validate_settings(settings, self.n)
         if reason:
             raise ValueError(reason)
+        if transport_delay not in (0, 1):
+            raise ValueError(f'transport_delay must be 0 or 1 periods, got {transport_delay!r}')
+        self.transport_delay = int(transport_delay)
         self.settings = settings
         self.r = np.array([j.gear_ratio for j in self.joints])
         self.limit = np.array([j.torque_limit for j in self.joints])
@@ -532,7 +539,8 @@ class Servo:
         """
         disturbance = bool(MODES[mode].feedforward)
         designs = [self._design(j, rho, disturbance) for j, rho in zip(self.joints, ratio)]
-        return JointController(designs, np.zeros(self.n), np.zeros(self.n))
+        return JointController(designs, np.zeros(self.n), np.zeros(self.n),
+                               transport_delay=self.transport_delay)
 
     def _needs_schedule(self, settings: ServoSettings) -> str | None:
         setup = MODES[settings.mode]
@@ -580,7 +588,7 @@ class Servo:
         new = self._new_controller(ratio, self.settings.mode)
         k_old, k_new = old.k[:, 0], new.k[:, 0]
         scale = np.divide(k_old, k_new, out=np.ones(self.n), where=k_new != 0)
-        new.x_hat, new.torque = old.x_hat.copy(), old.torque.copy()
+        new.x_hat, new.torque, new.pending = old.x_hat.copy(), old.torque.copy(), old.pending.copy()
         new.iota = old.iota * scale          # same integral torque: bumpless
         new.theta_m0 = old.theta_m0.copy()
         new.theta_f, new.s = old.theta_f.copy(), old.s.copy()
@@ -759,7 +767,8 @@ class Servo:
         if self.faulted:
             out = self.zero_output(stamp_ns)
         else:
-            ref = self.reference.sample(stamp_ns)
+            # the reference at the time this tick's torque acts
+            ref = self.reference.sample(stamp_ns + self.transport_delay * self.period_ns)
             if self.gravity is None:
                 raw = self.controller.step(angle, ref.position, ref.velocity,
                                            ref.acceleration, ref.jerk)

@@ -70,6 +70,15 @@ class ControllerNode(Node):
                 'joints given the gravity feedforward g(q_d)/r and the deflection-compensated '
                 'reference q_d + g(q_d)/K from the robot model (unset or [] = none)',
                 read_only=True)).value or ()
+        delay = self.declare_parameter('transport_delay_periods', 0, descriptor(
+            'periods between a torque command and the drive applying it (0; 1 for CiA 402 CST '
+            'over CAN): the controller predicts its state to then and samples the reference '
+            'there', read_only=True, low=0, high=1, integer=True)).value
+        enabled = self.declare_parameter('gravity_feedforward', True, descriptor(
+            'apply the gravity feedforward on gravity_axes (false: none, e.g. for a plant '
+            'without gravity; an empty array cannot be passed as an override)',
+            read_only=True)).value
+        gravity_axes = gravity_axes if enabled else ()
         build_model = declare_robot_model(self)
         gravity = None
         if gravity_axes:
@@ -78,7 +87,7 @@ class ControllerNode(Node):
         settings = ServoSettings.from_controller(
             self.robot.controller, mode=mode, robust_gain_override=tuple(override or ()),
             redesign_threshold=threshold, watchdog_periods=periods)
-        self.servo = Servo(self.robot, settings, gravity=gravity)
+        self.servo = Servo(self.robot, settings, gravity=gravity, transport_delay=delay)
 
         names = self.robot.names
         self._names = NameIndex(names)
@@ -108,7 +117,8 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(
             f'controller up: {n} joints, mode {mode}, period {self.servo.period * 1e3:g} ms, '
-            f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time, gravity '
+            f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time, transport delay '
+            f'{delay} period(s), gravity '
             f'feedforward on {list(gravity_axes) or "no joints"}')
 
     # --- helpers ----------------------------------------------------------------------
