@@ -28,6 +28,7 @@ from __future__ import annotations
 from typing import NamedTuple, Sequence
 
 import numpy as np
+import pinocchio
 
 from .params import JointParams
 from .robot_model import JOINTS, RobotModel
@@ -81,6 +82,14 @@ class GravityFeedforward:
         self.r = np.array([j.gear_ratio for j in joints], dtype=float)
         self.k = np.array([j.stiffness for j in joints], dtype=float)
         self.step = float(step)
+        # the 1 kHz path: pinocchio directly on its own data (no per-call checks), masks as
+        # factors (1/r, 1/K on the compensated axes, 0 elsewhere)
+        self._pin, self._data = model.model, model.model.createData()
+        self._per_r = np.where(self.mask, 1.0 / self.r, 0.0)
+        self._per_k = np.where(self.mask, 1.0 / self.k, 0.0)
+
+    def _gravity(self, q: np.ndarray) -> np.ndarray:
+        return pinocchio.computeGeneralizedGravity(self._pin, self._data, q)
 
     def link_torque(self, q) -> np.ndarray:
         """Link-side gravity torque ``g(q)`` on the compensated axes, 0 elsewhere (6,) [N m]."""
@@ -88,11 +97,11 @@ class GravityFeedforward:
 
     def torque(self, q) -> np.ndarray:
         """Motor torque ``g(q)/r`` on the compensated axes (6,) [N m]."""
-        return self.link_torque(q) / self.r
+        return self._gravity(np.asarray(q, dtype=float)) * self._per_r
 
     def twist(self, q) -> np.ndarray:
         """Static spring twist ``g(q)/K`` on the compensated axes (6,) [rad]."""
-        return self.link_torque(q) / self.k
+        return self._gravity(np.asarray(q, dtype=float)) * self._per_k
 
     def reference(self, position, velocity, acceleration, jerk) -> GravityCompensatedReference:
         """The feedforward torque and the shifted reference ``q_d + w`` with ``w'``, ``w''``, ``w'''``.
@@ -104,20 +113,21 @@ class GravityFeedforward:
         """
         q = np.asarray(position, dtype=float)
         v, a, j = (np.asarray(x, dtype=float) for x in (velocity, acceleration, jerk))
-        link = self.link_torque(q)
-        w0 = link / self.k
+        g = self._gravity(q)
+        w0 = g * self._per_k
         if not (v.any() or a.any() or j.any()):
             zero = np.zeros_like(q)
-            return GravityCompensatedReference(link / self.r, q + w0, v.copy(), zero,
+            return GravityCompensatedReference(g * self._per_r, q + w0, v.copy(), zero,
                                                zero.copy())
         h = self.step
+        per_k, gravity = self._per_k, self._gravity
 
         def w(tau):
-            return self.twist(q + v * tau + a * (0.5 * tau * tau) + j * (tau ** 3 / 6.0))
+            return gravity(q + v * tau + a * (0.5 * tau * tau) + j * (tau ** 3 / 6.0)) * per_k
 
         wp1, wm1, wp2, wm2 = w(h), w(-h), w(2 * h), w(-2 * h)
         return GravityCompensatedReference(
-            link / self.r, q + w0,
+            g * self._per_r, q + w0,
             v + (wp1 - wm1) / (2.0 * h),
             a + (wp1 - 2.0 * w0 + wm1) / (h * h),
             j + (wp2 - 2.0 * wp1 + 2.0 * wm1 - wm2) / (2.0 * h ** 3))
