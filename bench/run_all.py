@@ -10,7 +10,8 @@ in the same run. The parts, each its own module:
   step of before this issue;
 * ``ros_loop``: the 1 kHz loop over ROS in real time (latency, late periods, CPU,
   memory) per executor design, lockstep speed, idle CPU;
-* ``sim_speed``: offline simulation speed, 6 joints and the batched sec. 4.1 grid;
+* ``sim_speed``: offline simulation speed, 6 joints, the batched sec. 4.1 grid, and the
+  six-axis robot (coupled plant, gravity feedforward) with the cost of each part;
 * ``synthesis``: LMI solves, schedule builds, closed form, lookup.
 
 ``python -m bench.run_all --ros-seconds 10`` shortens the real-time loop runs (60 s each
@@ -54,6 +55,7 @@ def measure(ros_seconds: float) -> dict:
     out['core'] = core_step.bench(ticks=10_000)
     out['offline'] = sim_speed.offline()
     out['batched'] = sim_speed.batched()
+    out['robot'] = sim_speed.robot_loop()
     out['profile'] = sim_speed.profile()
     out['synthesis'] = synthesis.bench()
     out['callbacks'] = ros_loop.callback_cost(5000)
@@ -91,6 +93,12 @@ def table(m: dict) -> str:
                  f'{_med(b["joint_sim_s_per_wall_s"]):.0f}',
                  _spread(b['joint_sim_s_per_wall_s']), '-',
                  f'{b["sim_s"]:.1f} s simulated in {_med(b["wall_s"]):.2f} s wall'))
+    if 'robot' in m:
+        r = m['robot']
+        rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
+                     f'{r["rtf"]:.1f}', '1 run of 1 s', f'decoupled joints {r["decoupled_rtf"]:.1f}',
+                     'per tick: ' + ', '.join(f'{k} {_med(r[k]):.1f} us (p99 {_p99(r[k]):.1f})'
+                                              for k in ('gravity', 'controller', 'plant'))))
     base = m['lockstep']['single']['realtime_factor']
     for name, r in m['lockstep'].items():
         cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
@@ -180,6 +188,10 @@ def headline(m: dict) -> dict:
         'core_step_1j_baseline_us_median': _med(m['core'][(1, 'robust')]['per_joint']),
         'offline_previous_realtime_factor': _med(m['offline']['previous']),
         'offline_batched_joint_s_per_s': _med(m['batched']['joint_sim_s_per_wall_s']),
+        'robot_coupled_realtime_factor': m['robot']['rtf'],
+        'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],
+        'robot_gravity_feedforward_us_median': _med(m['robot']['gravity']),
+        'robot_coupled_plant_step_us_median': _med(m['robot']['plant']),
         'lmi_solve_ms_median': _med(m['synthesis']['lmi_solve_us']) / 1e3,
         'closed_form_gain_us_median': _med(m['synthesis']['closed_form_us']),
         'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),

@@ -6,6 +6,10 @@
 * **batched sec. 4.1**: the joint-step grid of ``fj-experiment`` (every pose, corner and
   method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
   seconds per wall second.
+* **the six-axis robot**: the same controller with the gravity feedforward
+  (``core.gravity``, every axis) on the coupled plant (``CoupledRobotPlant``: pinocchio
+  ``aba``, RK4 at T/4), around pose iii, beside the decoupled loop; per tick the cost of
+  each part (gravity feedforward, controller step, plant step), timed inside the loop.
 * a cProfile summary of the 6-joint loop (where the time goes).
 """
 from __future__ import annotations
@@ -15,10 +19,9 @@ import io
 import pstats
 import time
 
-import numpy as np
-
 from fj_control import experiment as ex
 from fj_control.core.params import RobotConfig, load_robot
+from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from fj_plant_sim.joint_plant import JointPlant
 
 from .core_step import make_controller, sine_inputs
@@ -86,7 +89,50 @@ def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:
             'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls]}
 
 
+def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0) -> dict:
+    """Six-axis robot offline: gravity feedforward + controller on the coupled plant.
+
+    Per tick [us]: ``gravity`` (``GravityFeedforward.reference``), ``controller``
+    (``JointController.step``), ``plant`` (``CoupledRobotPlant.step``); ``rtf`` the
+    real-time factor of the whole loop; ``decoupled_rtf`` the same controller on
+    ``JointPlant`` without gravity, in the same run.
+    """
+    from fj_control.core.gravity import GravityFeedforward
+    from fj_control.core.robot_model import POSES, RobotModel
+    robot = robot or load_robot()
+    period = robot.controller.period
+    n = len(robot.joints)
+    inputs = sine_inputs(n, int(round(seconds / period)), period)
+    model = RobotModel()
+    q0 = POSES['iii']
+    feedforward = GravityFeedforward(model, robot.joints)
+    plant = CoupledRobotPlant(robot.joints, model, period)
+    plant.reset(q0, preload=True)
+    ctrl = make_controller(robot, n, 'robust')
+    ctrl.reset(plant.measured_motor_angle)
+    parts = {'gravity': [], 'controller': [], 'plant': []}
+    clock = time.perf_counter_ns
+    start = time.perf_counter()
+    for p, v, a, j in inputs:
+        t0 = clock()
+        g = feedforward.reference(q0 + p, v, a, j)
+        t1 = clock()
+        tau = ctrl.step(plant.measured_motor_angle, g.position, g.velocity, g.acceleration,
+                        g.jerk) + g.torque
+        t2 = clock()
+        plant.step(tau)
+        t3 = clock()
+        parts['gravity'].append((t1 - t0) / 1e3)
+        parts['controller'].append((t2 - t1) / 1e3)
+        parts['plant'].append((t3 - t2) / 1e3)
+    wall = time.perf_counter() - start
+    ctrl, decoupled = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+    decoupled_wall = _loop(ctrl.step, decoupled.step, decoupled, inputs)
+    return {**parts, 'rtf': seconds / wall, 'decoupled_rtf': seconds / decoupled_wall}
+
+
 if __name__ == '__main__':
+    print(robot_loop())
     print(offline())
     print(batched())
     print(profile())
