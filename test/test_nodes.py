@@ -362,3 +362,24 @@ def test_invalid_robot_parameters_fail_with_the_reason(ros):
     bad = robot_overrides(TWO) + [Parameter('axis1.stiffness', value=-1.0)]
     with pytest.raises(ValueError, match='stiffness must be a positive'):
         ros.add(ControllerNode, bad)
+
+
+def test_gravity_and_transport_delay_parameters(ros):
+    """gravity_axes on a robot that is not the URDF's fails with the reason; on the six-axis
+    robot the servo gets the feedforward (or none with gravity_feedforward false); the
+    transport delay reaches the servo and its controller; a delay of 2 is refused."""
+    with pytest.raises(ValueError, match='needs the joints'):
+        ros.add(ControllerNode, robot_overrides(TWO) + [
+            Parameter('gravity_axes', value=['axis2'])])
+    six = robot_overrides(ROBOT)
+    node = ros.add(ControllerNode, six + [Parameter('gravity_axes', value=['axis2', 'axis3']),
+                                          Parameter('transport_delay_periods', value=1)])
+    assert node.servo.gravity.axes == ('axis2', 'axis3')
+    assert node.servo.transport_delay == 1 and node.servo.controller.transport_delay == 1
+    off = ros.add(ControllerNode, six + [Parameter('gravity_axes', value=['axis2']),
+                                         Parameter('gravity_feedforward', value=False)],
+                  namespace='off')
+    assert off.servo.gravity is None and off.servo.transport_delay == 0
+    with pytest.raises(Exception, match='transport_delay_periods'):
+        ros.add(ControllerNode, six + [Parameter('transport_delay_periods', value=2)],
+                namespace='bad')
