@@ -6,7 +6,10 @@ stream, stamped with the encoder stamp it answers), CONTROLLER_STATE (state),
 /diagnostics. Service ``~/reset`` (std_srvs/Trigger) leaves a fault and holds.
 
 All logic is in ``fj_control.core.servo.Servo``; this file converts messages to arrays
-and back. The watchdog timer runs on a steady clock (see the servo module: in lockstep
+and back. Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
+``gravity_feedforward``) add the gravity feedforward of ``fj_control.core.gravity``;
+``transport_delay_periods`` 1 compensates drives that apply a torque one period late
+(CST over CAN). The watchdog timer runs on a steady clock (see the servo module: in lockstep
 ``/clock`` stops with the plant, so a sim-time timer would never fire).
 """
 from __future__ import annotations
