@@ -4,9 +4,8 @@
 # value per joint. plant_model coupled: the six axes on the URDF's rigid-body model
 # (M(q), Coriolis, gravity); inertia_ratio and inertia_error must then stay [1.0], [0.0]
 # (the inertia is the model's), stiffness_error still applies.
-# The controller has no gravity feedforward yet: under the coupled model it holds the arm
-# with a static offset of about 1 mrad on axes 2 and 3 (and 3 mrad on axis 5 from
-# q = 0): 2-4 mm at the tool.
+# The controller's gravity feedforward (controller.yaml gravity_axes, same URDF) holds the
+# coupled arm where it starts.
 plant:
   ros__parameters:
     sim_mode: lockstep        # lockstep (publishes /clock) | realtime

@@ -719,15 +719,14 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
 
     ``gravity`` says how the motor torque ``g(q_d)/r`` on ``gravity_axes`` is applied:
 
-    * ``'drive'`` (default): added at the drive, after the controller, and the link
-      reference handed to the controller is shifted by the spring twist ``g(q_d)/K`` that
-      carries gravity (deflection compensation), with its derivatives: exactly what the
-      controller node does (``core.gravity.GravityFeedforward``). The controllers' observers know no
+    * ``'drive'`` (default): the controller's ``torque_offset`` (added before its torque
+      limit; its observer and anti-windup see the torque net of it, so a saturated total
+      is accounted for), and the link reference handed to the controller is shifted by the
+      spring twist ``g(q_d)/K`` that carries gravity (deflection compensation), with its
+      derivatives: exactly what the controller node does (``core.gravity``). The controllers' observers know no
       gravity; seen from them the plant is then exactly their model in deviation
       variables (torsion ``th_s - g/K``), and the link settles on ``q_d``.
-    * ``'offset'``: passed as the controller's ``torque_offset``; ``JointController``
-      feeds its observer the torque net of it, so this differs from ``'drive'`` only by
-      the missing deflection compensation: the observers take the gravity twist ``g/K``
+    * ``'offset'``: the same ``torque_offset`` without the deflection compensation: the observers take the gravity twist ``g/K``
       of the spring for link motion, and the link settles ``g/K`` off ``q_d``.
     * ``'none'``: no compensation (the integrators carry gravity).
 
@@ -760,8 +759,6 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
                                                   tuple(zip(*shifted))[1:])
     elif gravity == 'none':
         offset = np.zeros_like(offset)
-    inside = offset if gravity == 'offset' else np.zeros_like(offset)
-    outside = offset - inside
     n = len(ref.t)
     link = np.empty_like(ref.q)
     torque = np.empty_like(ref.q)
@@ -773,7 +770,7 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
             gains[i] = schedule.gains(ref.q[i])
             ctrl.set_robust_gain(gains[i])
         inputs = (plant.measured_motor_angle, position[i], velocity[i], acceleration[i],
-                  jerk[i], inside[i])
+                  jerk[i], offset[i])
         if grid is not None:
             if i % every == 0:
                 wanted = grid.nearest(schedule.ratios(ref.q[i]))
@@ -783,8 +780,7 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
                     switches += changed.size
                 current = wanted
             design[i] = [g[c] for g, c in zip(grid.ratios, current)]
-        tau = ctrl.step(*inputs[:5], torque_offset=inputs[5])
-        plant.step(tau + outside[i])
+        plant.step(ctrl.step(*inputs[:5], torque_offset=inputs[5]))
         link[i] = plant.link_angle
         torque[i] = plant.applied_torque
     if log is not None:
@@ -819,7 +815,7 @@ def coupled_loop_damping(method: str, q, model: RobotModel, joints, robot: Robot
     ctrl.limit = np.full(ctrl.n, np.inf)
     plant.limit = np.full(plant.n, np.inf)
     feedforward = GravityFeedforward(model, joints, gravity_axes)
-    offset, target = feedforward.torque(q), q + feedforward.twist(q)
+    offset, target = feedforward.torque(q), q + feedforward.twist(q)   # as 'drive'
     theta_m0 = ctrl.theta_m0.copy()
     zero = np.zeros(plant.n)
     n_plant = plant.x.size
@@ -828,7 +824,7 @@ def coupled_loop_damping(method: str, q, model: RobotModel, joints, robot: Robot
         plant.x = state[:n_plant].reshape(plant.x.shape).copy()
         ctrl.set_state(state[n_plant:].reshape(ctrl.n, -1))
         ctrl.theta_m0 = theta_m0.copy()
-        plant.step(ctrl.step(plant.motor_angle, target, zero, zero, zero) + offset)
+        plant.step(ctrl.step(plant.motor_angle, target, zero, zero, zero, torque_offset=offset))
         return np.concatenate([plant.x.ravel(), ctrl.get_state().ravel()])
 
     rest = np.concatenate([plant.x.ravel(), ctrl.get_state().ravel()])

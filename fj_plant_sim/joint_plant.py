@@ -68,17 +68,20 @@ class JointPlant(PlantReadings):
 
     def __init__(self, joints: Sequence[JointParams], period: float = 1e-3, substeps: int = 4,
                  quantise: bool = True):
-        self.joints = tuple(joints)
-        self.n = len(self.joints)
+        self.n = len(joints)
         self.period = period
         self.substeps = int(substeps)
         self.quantise = quantise
+        self._take(joints)
+        self.reset()
+
+    def _take(self, joints: Sequence[JointParams]) -> None:
+        self.joints = tuple(joints)
         self.limit = np.array([j.torque_limit for j in self.joints])
         self.friction = np.array([j.coulomb_friction for j in self.joints])
         self.r = np.array([j.gear_ratio for j in self.joints])
         self.step_size = np.array([j.encoder_step for j in self.joints])
         self._discretise()
-        self.reset()
 
     def _discretise(self) -> None:
         h = self.period / self.substeps
@@ -92,8 +95,7 @@ class JointPlant(PlantReadings):
         """Change the true parameters (e.g. the load inertia of a new pose), keeping the state."""
         if len(joints) != self.n:
             raise ValueError(f'expected {self.n} joints, got {len(joints)}')
-        self.joints = tuple(joints)
-        self._discretise()
+        self._take(joints)
 
     def reset(self, link_angle: np.ndarray | None = None) -> None:
         """At rest with the spring unloaded at ``link_angle`` (default 0)."""

@@ -113,3 +113,30 @@ def test_servo_holds_the_arm_against_gravity(robot, model, ff, mode):
     assert np.all(np.abs(plant.link_angle - Q0) < 20 * counts)
     hold = servo.reference.hold_position
     np.testing.assert_allclose(hold, Q0, rtol=0, atol=2 * counts.max())
+
+
+def test_a_saturated_total_is_what_the_observer_and_anti_windup_see(robot, model, ff):
+    """A fast move of axis 3 against gravity saturates the total torque: the controller's
+    stored torque (its observer input) is the applied torque minus the feedforward."""
+    from fj_control.core.trajectory import TrajectoryPoints
+    period = robot.controller.period
+    period_ns = round(period * 1e9)
+    plant = CoupledRobotPlant(robot.joints, model, period)
+    plant.reset(Q0, preload=True)
+    servo = Servo(robot, ServoSettings.from_controller(robot.controller, mode='robust'),
+                  gravity=ff)
+    servo.on_encoder(0, plant.measured_motor_angle, 0.0)
+    goal = Q0.copy()
+    goal[2] -= 0.3
+    assert servo.submit(TrajectoryPoints([0.15], goal[None, :], np.zeros((1, 6)),
+                                         np.zeros((1, 6))), 0) == ''
+    saturated = 0
+    for tick in range(1, 400):
+        out, _ = servo.on_encoder(tick * period_ns, plant.measured_motor_angle, tick * period)
+        g = ff.torque(servo.reference.hold_position if servo.reference.holding
+                      else servo.reference.sampler.sample(tick * period)[0])
+        np.testing.assert_allclose(servo.controller.torque, out.torque - g, atol=1e-9)
+        saturated += int(np.any(np.abs(out.torque) >= servo.limit))
+        assert np.all(np.abs(out.torque) <= servo.limit)
+        plant.step(out.torque)
+    assert saturated > 10

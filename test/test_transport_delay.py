@@ -108,3 +108,18 @@ def test_the_servo_samples_the_reference_when_its_torque_acts(robot):
     assert tables[0][9] == 0.0 and tables[0][10] > 0.0      # the move starts after S
     with pytest.raises(ValueError, match='transport_delay must be 0 or 1'):
         Servo(robot, transport_delay=3)
+
+
+def test_with_delay_a_trajectory_stamped_at_the_last_tick_starts_at_the_reference_time(robot):
+    from fj_control.core.servo import Servo, ServoSettings
+    from fj_control.core.trajectory import TrajectoryPoints
+    period_ns = round(robot.controller.period * 1e9)
+    servo = Servo(robot, ServoSettings.from_controller(robot.controller, mode='conventional'),
+                  transport_delay=1)
+    for k in range(5):
+        servo.on_encoder(k * period_ns, np.zeros(6), 1e-3 * k)
+    points = TrajectoryPoints(times=[0.5], positions=np.full((1, 6), 0.01),
+                              velocities=np.zeros((1, 6)), accelerations=np.zeros((1, 6)))
+    assert servo.submit(points, 4 * period_ns) == ''          # the last tick: accepted
+    reason = servo.submit(points, 3 * period_ns)
+    assert 'before the current time 0.004000000 s' in reason

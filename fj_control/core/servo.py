@@ -478,10 +478,13 @@ class Servo:
     transport_delay : periods between a tick and the drive applying its torque (0, or 1 for
         CiA 402 CST over CAN, where the torque of SYNC k acts from SYNC k + 1). With 1 the
         controller predicts its state to that time (``JointController`` transport delay)
-        and the reference is sampled one period after the tick's stamp.
-    gravity : optional ``fj_control.core.gravity.GravityFeedforward``: each tick adds its
-        ``g(q_d)/r`` to the controller's torque (before the final limit) and hands the
-        controller the deflection-compensated reference; the hold position at start and
+        and the reference is sampled one period after the tick's stamp (so the state
+        table's reference columns are those of ``t + T``, its estimates those of ``t``). A
+        trajectory stamped between the last tick and that time starts at it.
+    gravity : optional ``fj_control.core.gravity.GravityFeedforward``: each tick passes its
+        ``g(q_d)/r`` as the controller's ``torque_offset`` (inside the torque limit; the
+        observer sees the torque net of it) and hands the controller the
+        deflection-compensated reference; the hold position at start and
         after a reset is the link angle whose compensated reference is the motor angle.
     """
 
@@ -668,7 +671,19 @@ class Servo:
     # --- commands ----------------------------------------------------------------------
 
     def submit(self, points: TrajectoryPoints, start_ns: int = 0) -> str:
-        """Queue a trajectory (joints in configured order); '' or why it was rejected."""
+        """Queue a trajectory (joints in configured order); '' or why it was rejected.
+
+        With a transport delay the reference runs one period ahead of the tick stamps: a
+        start stamp from the last tick on, but before the reference time, starts there.
+        """
+        ahead = self.reference.last_tick_ns
+        if (self.transport_delay and start_ns and ahead is not None
+                and self.last_stamp_ns is not None):
+            if start_ns < self.last_stamp_ns:
+                self.counters['rejected_trajectories'] += 1
+                return (f'start stamp {start_ns / NS_PER_S:.9f} s is before the current time '
+                        f'{self.last_stamp_ns / NS_PER_S:.9f} s (use 0 to start now)')
+            start_ns = max(int(start_ns), ahead)
         reason = self.reference.submit(points, start_ns)
         if reason:
             self.counters['rejected_trajectories'] += 1
@@ -772,11 +787,12 @@ class Servo:
             if self.gravity is None:
                 raw = self.controller.step(angle, ref.position, ref.velocity,
                                            ref.acceleration, ref.jerk)
-            else:    # as path_experiment's gravity='drive': after the controller's limit
+            else:    # as path_experiment's gravity='drive': the total is limited, and the
+                # observer and anti-windup see the controller's share of what was applied
                 g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
                                            ref.jerk)
                 raw = self.controller.step(angle, g.position, g.velocity, g.acceleration,
-                                           g.jerk) + g.torque
+                                           g.jerk, torque_offset=g.torque)
             torque, bad = sanitise_torque(raw, self.limit)
             if bad.any() or self.controller.fault.any():
                 joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]
