@@ -6,7 +6,8 @@ flange points straight down), in static equilibrium the spring holds the
 link, ``K th_s = g(q)``, which takes the motor torque ``g(q)/r``. :class:`GravityFeedforward`
 supplies both halves of that from the *reference* pose ``q_d`` (known ahead, noise-free):
 
-* the motor torque ``u_g = g(q_d)/r``, added at the drive after the controller;
+* the motor torque ``u_g = g(q_d)/r``, added to the controller's torque as its
+  ``torque_offset`` (inside the torque limit; the observer sees the torque net of it);
 * the link reference handed to the controller, shifted by the spring twist
   ``w = g(q_d)/K`` that carries it (deflection compensation), with its time derivatives.
 
