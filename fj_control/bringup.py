@@ -37,7 +37,6 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from fj_control import experiment as ex  # noqa: E402
-from fj_control.core.metrics import step_metrics  # noqa: E402
 from fj_control.core.params import RobotConfig, load_robot  # noqa: E402
 from fj_control.nodes import (default_robot_file, robot_overrides,  # noqa: E402
                               spin_until_stopped, stop_on_signals)
@@ -267,14 +266,8 @@ def ros_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
     rows = []
     for method in methods:
         link, torque = run_method(method, robot, corners, ref, gains, cache_file)
-        for i, (ratio, ie, ke) in enumerate(corners):
-            case = ex.Case(ratio, ie, ke, method)
-            m = step_metrics(ref.t, ref.position, link[:, i], torque[:, i], ref.duration)
-            row = dataclasses.asdict(case)
-            row.update(dataclasses.asdict(m))
-            row['zeta_min'] = (ex.case_damping(case, joint, controller, gains) if damping
-                               else math.nan)
-            rows.append(row)
+        rows += ex.corner_rows(method, corners, ref, link, torque, joint, controller, gains,
+                               damping)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         ex.write_csv(Path(out) / 'joint_step_ros.csv', rows)

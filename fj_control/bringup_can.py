@@ -349,15 +349,8 @@ def can_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
                             transport_delay=transport_delay)
         if runs is not None:
             runs[method] = result
-        for i, (ratio, ie, ke) in enumerate(corners):
-            case = ex.Case(ratio, ie, ke, method)
-            m = step_metrics(ref.t, ref.position, result.link[:, i], result.torque[:, i],
-                             ref.duration)
-            row = dataclasses.asdict(case)
-            row.update(dataclasses.asdict(m))
-            row['zeta_min'] = (ex.case_damping(case, joint, controller, gains) if damping
-                               else math.nan)
-            rows.append(row)
+        rows += ex.corner_rows(method, corners, ref, result.link, result.torque, joint,
+                               controller, gains, damping)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         ex.write_csv(Path(out) / 'joint_step_can.csv', rows)

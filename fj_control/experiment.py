@@ -149,6 +149,22 @@ def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarra
     return link, torque
 
 
+def corner_rows(method: str, corners, ref: Reference, link, torque, joint, controller,
+                gains: GainBook, damping: bool = True) -> list[dict]:
+    """One CSV row per corner ``(inertia ratio, inertia error, stiffness error)`` of a run
+    of ``method`` whose link angles and torques are the columns of ``link``, ``torque``:
+    the case, its ``step_metrics`` and (with ``damping``) its ``zeta_min``."""
+    rows = []
+    for i, (ratio, ie, ke) in enumerate(corners):
+        case = Case(ratio, ie, ke, method)
+        row = dataclasses.asdict(case)
+        row.update(dataclasses.asdict(step_metrics(ref.t, ref.position, link[:, i],
+                                                   torque[:, i], ref.duration)))
+        row['zeta_min'] = case_damping(case, joint, controller, gains) if damping else math.nan
+        rows.append(row)
+    return rows
+
+
 def case_damping(case: Case, joint, controller, gains) -> float:
     """Smallest damping ratio of the linearised loop of one case (negative: unstable)."""
     ctrl = make_controller([case], joint, controller, gains)
