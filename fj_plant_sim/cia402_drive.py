@@ -6,22 +6,42 @@ with ``step(torque (N,))`` (one control period), ``measured_motor_angle`` (N,) a
 
 - NMT: boot-up message, then PRE_OPERATIONAL; START / STOP / ENTER_PRE_OPERATIONAL /
   RESET_NODE / RESET_COMMUNICATION; heartbeat every ``heartbeat_period``;
-- SDO server (expedited): 0x6060 modes of operation (rw, 0 or 10), 0x6061 display (ro),
-  0x6041 statusword (ro), 0x1000 device type (ro); abort codes for the rest;
-- RPDO1 (controlword, target torque ‰) taken as synchronous: latched on receipt,
-  applied at the next SYNC; the state machine is :func:`cia402.drive_transition`;
-- on SYNC, in this order: apply the latched RPDO; send TPDO1 (statusword, position
-  counts) and TPDO2 (velocity counts/s) sampled from the plant now; step the plant
-  with the torques of the drives in OPERATION_ENABLED and CST (others give 0).
-  A drive outside NMT OPERATIONAL neither takes RPDOs nor sends TPDOs and gives 0.
-  Quick stop gives torque 0 (a real drive would brake on its quick-stop ramp).
+- SDO server (expedited) over an object dictionary (:func:`factory_dictionary`):
+  0x6060 modes of operation (rw, 0 or 10), 0x6061 display, 0x6041 statusword, 0x1000
+  device type, 0x1016 heartbeat consumer, 0x1017 producer heartbeat time, 0x6007 abort
+  connection option, 0x605A quick stop option, 0x6072 max torque, 0x6076 motor rated
+  torque, the RPDO1 / TPDO1 / TPDO2 communication and mapping records (0x1400/0x1600,
+  0x1800/0x1A00, 0x1801/0x1A01); mappings change only by the CiA 301 procedure (PDO
+  disabled by COB-ID bit 31, count 0, entries, count); abort codes for the rest;
+- PDOs follow the mapping records: RPDO1 (factory: controlword, target torque ‰) is
+  taken as synchronous (transmission type 0..240): latched on receipt, applied at the
+  next SYNC; TPDOs with type n = 1..240 go every n-th SYNC; a PDO whose COB-ID has bit
+  31 set does not exist. The state machine is :func:`cia402.drive_transition`, with
+  0x605A: quick stop options 0..4 end in SWITCH_ON_DISABLED once stopped, 5..8 stay in
+  QUICK_STOP_ACTIVE, and only they allow transition 16 back to OPERATION_ENABLED;
+- watchdogs (checked at every poll and SYNC): the heartbeat consumer (0x1016:01, node
+  id in bits 16..23, time [ms] in bits 0..15; armed by the first heartbeat of that
+  node, as CiA 301 says) and the RPDO1 deadline (0x1400:05 event timer [ms], armed by
+  the first RPDO). On expiry: EMCY 0x8130 (heartbeat) or 0x8250 (RPDO timeout), then
+  the 0x6007 reaction: 1 fault, 2 disable voltage, 3 quick stop, 0 none;
+- on SYNC, in this order: apply the latched RPDO; send the TPDOs sampled from the
+  plant now; step the plant with the torques of the drives in OPERATION_ENABLED and CST
+  (others give 0). A drive outside NMT OPERATIONAL neither takes RPDOs nor sends TPDOs
+  and gives 0. Quick stop gives torque 0 (a real drive would brake on its ramp).
+- without SYNC (the bridge is dead or hung) :meth:`SimulatedDriveBus.free_step` runs a
+  period of the drives' own loop: watchdogs, then the plant with the held torques.
 
 Two ways to run it: a thread (:meth:`start` / :meth:`stop`) that polls the bus, or
 explicit :meth:`poll` calls. :meth:`lockstep` wraps the bridge's bus so that every
 receive on it first polls the drives: one thread then runs both ends, in order and
 without sleeping (the virtual bus delivers a frame when it is sent).
 
-Fault injection (by joint name or index): :meth:`stop_heartbeat`,
+The bus itself can be modelled (:class:`WireModel`): every frame occupies its exact
+bit time at the bitrate (bit stuffing included), the drives answer a frame after a
+latency, and frames queue behind each other in arbitration order.
+
+Fault injection (by joint name or index): :meth:`quick_stop` (the drive stops by
+itself), :meth:`set_factory` (a drive whose settings differ), :meth:`stop_heartbeat`,
 :meth:`start_heartbeat`, :meth:`send_emcy` (optionally entering FAULT),
 :meth:`set_fault` (fault bit, no EMCY), :meth:`clear_fault`, :meth:`drop_tpdos`,
 :meth:`delay_tpdos` (by N SYNCs), :meth:`refuse_enable` (stays in SWITCH_ON_DISABLED).
@@ -42,6 +62,69 @@ from fj_control.can.codec import NmtCommand, NmtState, SdoKind
 
 DEVICE_TYPE_SERVO = 0x00020192   # CiA 402, servo drive
 _MODES = {0, codec.CYCLIC_SYNCHRONOUS_TORQUE}
+ABORT_MAPPING = 0x06040041       # object cannot be mapped to the PDO
+ABORT_PDO_LENGTH = 0x06040042    # number and length of the mapped objects exceed the PDO
+ABORT_PARAMETER = 0x06040043     # general parameter incompatibility
+ABORT_DEVICE_STATE = 0x08000022  # cannot be transferred in the present device state
+EMCY_HEARTBEAT = 0x8130
+EMCY_RPDO_TIMEOUT = 0x8250
+_RX_MAPPABLE = {codec.CONTROLWORD: (2, False), codec.TARGET_TORQUE: (2, True)}
+_TX_MAPPABLE = {codec.STATUSWORD: (2, False), codec.POSITION_ACTUAL: (4, True),
+                codec.VELOCITY_ACTUAL: (4, True)}
+# (communication, mapping, direction) of the PDOs the drive has
+_PDOS = ((codec.RPDO1_COMMUNICATION, codec.RPDO1_MAPPING, 'rx'),
+         (codec.TPDO1_COMMUNICATION, codec.TPDO1_MAPPING, 'tx'),
+         (codec.TPDO2_COMMUNICATION, codec.TPDO2_MAPPING, 'tx'))
+_MAPPING_OF = {comm: mapping for comm, mapping, _ in _PDOS}
+_COMM_OF = {mapping: comm for comm, mapping, _ in _PDOS}
+_DYNAMIC = {codec.MODES_OF_OPERATION, codec.MODES_OF_OPERATION_DISPLAY, codec.STATUSWORD}
+_READ_ONLY = {codec.MODES_OF_OPERATION_DISPLAY, codec.STATUSWORD, codec.DEVICE_TYPE}
+
+
+def _object_type(index: int, sub: int) -> tuple[int, bool] | None:
+    """(size in bytes, signed) of object ``index:sub`` in the drive's dictionary."""
+    if index in _MAPPING_OF or index in _COMM_OF:     # PDO records
+        if sub == 0:
+            return 1, False
+        if index in _COMM_OF:
+            return (4, False) if 1 <= sub <= 8 else None
+        return {codec.PDO_COB_ID: (4, False), codec.PDO_TRANSMISSION_TYPE: (1, False),
+                3: (2, False), codec.PDO_EVENT_TIMER: (2, False)}.get(sub)
+    if index == codec.CONSUMER_HEARTBEAT_TIME:
+        return {0: (1, False), 1: (4, False)}.get(sub)
+    if sub != 0:
+        return None
+    return {codec.DEVICE_TYPE: (4, False), codec.PRODUCER_HEARTBEAT_TIME: (2, False),
+            codec.ABORT_CONNECTION_OPTION: (2, True), codec.QUICK_STOP_OPTION: (2, True),
+            codec.MAX_TORQUE: (2, False), codec.MOTOR_RATED_TORQUE: (4, False),
+            codec.MODES_OF_OPERATION: (1, True), codec.MODES_OF_OPERATION_DISPLAY: (1, True),
+            codec.STATUSWORD: (2, False)}.get(index)
+
+
+def factory_dictionary(joint, heartbeat_period: float) -> dict[tuple[int, int], int]:
+    """The drive's settings after power-on: the bridge's PDO layout (codec.*_LAYOUT),
+    synchronous PDOs, no heartbeat consumer, no RPDO deadline, 0x6007 = 0 (no action),
+    0x605A = 2 (quick stop ramp, then SWITCH_ON_DISABLED), 0x6076 = rated torque
+    [mN·m], 0x6072 = the joint's torque limit [‰ of rated] (3 x rated if it has none)."""
+    node = joint.node_id
+    rated = float(joint.rated_torque)
+    limit = float(getattr(joint, 'torque_limit', 3 * rated))
+    od = {(codec.DEVICE_TYPE, 0): DEVICE_TYPE_SERVO,
+          (codec.CONSUMER_HEARTBEAT_TIME, 0): 1, (codec.CONSUMER_HEARTBEAT_TIME, 1): 0,
+          (codec.PRODUCER_HEARTBEAT_TIME, 0): round(heartbeat_period * 1000),
+          (codec.ABORT_CONNECTION_OPTION, 0): codec.ABORT_NO_ACTION,
+          (codec.QUICK_STOP_OPTION, 0): 2,
+          (codec.MAX_TORQUE, 0): round(1000 * limit / rated),
+          (codec.MOTOR_RATED_TORQUE, 0): round(1000 * rated)}
+    for (comm, mapping, _), base, layout in zip(
+            _PDOS, (codec.RPDO1_BASE, codec.TPDO1_BASE, codec.TPDO2_BASE),
+            (codec.RPDO1_LAYOUT, codec.TPDO1_LAYOUT, codec.TPDO2_LAYOUT)):
+        od.update({(comm, 0): 5, (comm, codec.PDO_COB_ID): base + node,
+                   (comm, codec.PDO_TRANSMISSION_TYPE): 1, (comm, 3): 0,
+                   (comm, codec.PDO_EVENT_TIMER): 0, (mapping, 0): len(layout)})
+        od.update({(mapping, i): layout[i - 1] if i <= len(layout) else 0
+                   for i in range(1, 9)})
+    return od
 
 
 class Plant(Protocol):
@@ -58,6 +141,7 @@ class SimulatedDrive:
     """One drive's state; fault-injection flags are set through SimulatedDriveBus."""
 
     def __init__(self, joint, heartbeat_period: float) -> None:
+        self.od: dict[tuple[int, int], int] = {}
         self.name: str = joint.name
         self.node_id: int = joint.node_id
         self.counts_per_rev: int = joint.counts_per_rev
@@ -72,10 +156,13 @@ class SimulatedDrive:
         self.delay = 0                 # TPDOs leave this many SYNCs late
         self.delayed: deque[tuple[int, list[can.Message]]] = deque()
         self.emcy_active = False
+        self.factory = factory_dictionary(joint, heartbeat_period)
+        self.connection_lost: list[tuple[float, int]] = []   # (time, EMCY code) of each event
         self.boot()
 
     def boot(self) -> None:
-        """Power-on / reset-node defaults: NMT boot-up, 402 state after self test."""
+        """Power-on / reset-node defaults: NMT boot-up, 402 state after self test, the
+        object dictionary from :attr:`factory`, watchdogs disarmed."""
         self.nmt = NmtState.BOOT_UP
         self.state = drive_transition(State.NOT_READY_TO_SWITCH_ON, 0)   # transition 1
         self.mode = 0
@@ -83,6 +170,36 @@ class SimulatedDrive:
         self.pending: tuple[int, int] | None = None
         self.target_permille = 0
         self.next_heartbeat: float | None = None
+        self.od = dict(self.factory)
+        self.consumer_seen: float | None = None    # last heartbeat of the monitored node
+        self.rpdo_seen: float | None = None        # last RPDO1
+
+    @property
+    def heartbeat_period(self) -> float:
+        """Producer heartbeat time 0x1017 [s] (0: no heartbeats)."""
+        return self.od[(codec.PRODUCER_HEARTBEAT_TIME, 0)] / 1000.0
+
+    @heartbeat_period.setter
+    def heartbeat_period(self, value: float) -> None:
+        if hasattr(self, 'od'):
+            self.od[(codec.PRODUCER_HEARTBEAT_TIME, 0)] = round(value * 1000)
+
+    def pdo(self, comm: int) -> tuple[int | None, int, list[tuple[int, int, int]]]:
+        """(COB-ID or None if disabled, transmission type, mapped (index, sub, bits))."""
+        cob = self.od[(comm, codec.PDO_COB_ID)]
+        mapping = _MAPPING_OF[comm]
+        entries = [codec.split_mapping_entry(self.od[(mapping, i)])
+                   for i in range(1, self.od[(mapping, 0)] + 1)]
+        return (None if cob & codec.PDO_INVALID else cob & 0x7FF,
+                self.od[(comm, codec.PDO_TRANSMISSION_TYPE)], entries)
+
+    def read(self, index: int, sub: int) -> int:
+        """The value of object ``index:sub`` (KeyError if the drive has none)."""
+        if index in (codec.MODES_OF_OPERATION, codec.MODES_OF_OPERATION_DISPLAY) and sub == 0:
+            return self.mode
+        if index == codec.STATUSWORD and sub == 0:
+            return self.statusword
+        return self.od[(index, sub)]
 
     @property
     def statusword(self) -> int:
@@ -123,6 +240,7 @@ class SimulatedDriveBus:
             d.nmt = NmtState.PRE_OPERATIONAL
         self.applied_torque = np.zeros(len(self.drives))
         self.sync_count = 0
+        self.free_steps = 0
         self.send_errors = 0
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
@@ -220,6 +338,19 @@ class SimulatedDriveBus:
         with self._lock:
             self.drive(key).delay = syncs
 
+    def quick_stop(self, key: str | int) -> None:
+        """The drive quick-stops by itself (e.g. its own limit switch or STO input)."""
+        with self._lock:
+            d = self.drive(key)
+            d.state = drive_transition(d.state, 0x02, 0)
+
+    def set_factory(self, key: str | int, index: int, subindex: int, value: int) -> None:
+        """A drive whose setting ``index:subindex`` is ``value`` (now and after a reboot)."""
+        with self._lock:
+            d = self.drive(key)
+            d.factory[(index, subindex)] = value
+            d.od[(index, subindex)] = value
+
     def refuse_enable(self, key: str | int, refuse: bool = True) -> None:
         """The drive ignores SHUTDOWN and stays in SWITCH_ON_DISABLED."""
         with self._lock:
@@ -237,17 +368,47 @@ class SimulatedDriveBus:
             self.send_errors += 1
 
     def _flush(self, now: float) -> None:
+        for d in self.drives:
+            self._watch(d, now)
         outbox, self._outbox = self._outbox, []
         for msg in outbox:
             self._send(msg)
         for d in self.drives:
-            if not d.heartbeat:
+            if not d.heartbeat or d.heartbeat_period <= 0.0:
                 continue
             if d.next_heartbeat is None or now >= d.next_heartbeat:
                 self._send(self._msg(codec.HEARTBEAT_BASE + d.node_id,
                                      codec.pack_heartbeat(d.nmt)))
                 base = now if d.next_heartbeat is None else d.next_heartbeat
                 d.next_heartbeat = max(base + d.heartbeat_period, now)
+
+    def _watch(self, d: SimulatedDrive, now: float) -> None:
+        """Heartbeat consumer and RPDO deadline of ``d`` at ``now``."""
+        _, consumer_ms = codec.split_heartbeat_consumer_entry(
+            d.od[(codec.CONSUMER_HEARTBEAT_TIME, 1)])
+        if consumer_ms and d.consumer_seen is not None and \
+                now - d.consumer_seen > consumer_ms / 1000.0 + 1e-9:
+            d.consumer_seen = None                  # re-armed by the next heartbeat
+            self._connection_lost(d, EMCY_HEARTBEAT, now)
+        deadline_ms = d.od[(codec.RPDO1_COMMUNICATION, codec.PDO_EVENT_TIMER)]
+        if deadline_ms and d.rpdo_seen is not None and d.nmt is NmtState.OPERATIONAL and \
+                now - d.rpdo_seen > deadline_ms / 1000.0 + 1e-9:
+            d.rpdo_seen = None
+            self._connection_lost(d, EMCY_RPDO_TIMEOUT, now)
+
+    def _connection_lost(self, d: SimulatedDrive, code: int, now: float) -> None:
+        """EMCY ``code``, then the abort connection option 0x6007."""
+        d.connection_lost.append((now, code))
+        self._send(self._msg(codec.EMCY_BASE + d.node_id, codec.pack_emcy(code, 0x11)))
+        d.emcy_active = True
+        option = d.od[(codec.ABORT_CONNECTION_OPTION, 0)]
+        if option == codec.ABORT_FAULT:
+            d.state = State.FAULT_REACTION_ACTIVE
+        elif option in (codec.ABORT_DISABLE_VOLTAGE, codec.ABORT_QUICK_STOP):
+            command = 0x00 if option == codec.ABORT_DISABLE_VOLTAGE else 0x02
+            d.state = drive_transition(d.state, command, 0)
+        if d.state is not State.OPERATION_ENABLED:
+            d.pending, d.target_permille = None, 0
 
     def _handle(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
@@ -259,14 +420,23 @@ class SimulatedDriveBus:
             self._on_sync()
         else:
             base, node = codec.split_cob_id(cob)
+            if base == codec.HEARTBEAT_BASE:
+                self._on_heartbeat(node)
+            for d in self.drives:
+                if d.nmt is NmtState.OPERATIONAL and d.pdo(codec.RPDO1_COMMUNICATION)[0] == cob:
+                    self._on_rpdo1(d, data)
             d = self._by_node.get(node)
-            if d is None:
-                return
-            if base == codec.RPDO1_BASE and d.nmt is NmtState.OPERATIONAL:
-                self._on_rpdo1(d, data)
-            elif cob == codec.SDO_REQUEST_BASE + node and d.nmt in (
+            if d is not None and cob == codec.SDO_REQUEST_BASE + node and d.nmt in (
                     NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
                 self._on_sdo(d, data)
+
+    def _on_heartbeat(self, node: int) -> None:
+        now = self._clock()
+        for d in self.drives:
+            watched, ms = codec.split_heartbeat_consumer_entry(
+                d.od[(codec.CONSUMER_HEARTBEAT_TIME, 1)])
+            if ms and watched == node and d.node_id != node:
+                d.consumer_seen = now
 
     def _on_nmt(self, data: bytes) -> None:
         try:
@@ -285,6 +455,9 @@ class SimulatedDriveBus:
             else:
                 if command is NmtCommand.RESET_NODE:
                     d.boot()
+                else:     # reset communication: the communication objects 0x1000..0x1FFF
+                    d.od.update({k: v for k, v in d.factory.items() if k[0] < 0x2000})
+                    d.consumer_seen = d.rpdo_seen = None
                 self._send(self._msg(codec.HEARTBEAT_BASE + d.node_id,
                                      codec.pack_heartbeat(NmtState.BOOT_UP)))
                 d.nmt = NmtState.PRE_OPERATIONAL
@@ -292,11 +465,20 @@ class SimulatedDriveBus:
                 d.pending, d.target_permille = None, 0
 
     def _on_rpdo1(self, d: SimulatedDrive, data: bytes) -> None:
-        try:
-            d.pending = codec.unpack_rpdo1(data)
-        except codec.FrameError:
+        _, _, entries = d.pdo(codec.RPDO1_COMMUNICATION)
+        if len(data) < sum(bits for _, _, bits in entries) // 8:
             self._send(self._msg(codec.EMCY_BASE + d.node_id,
                                  codec.pack_emcy(0x8210, 0x11)))  # PDO length error
+            return
+        values = {codec.CONTROLWORD: d.controlword, codec.TARGET_TORQUE: d.target_permille}
+        offset = 0
+        for index, _, bits in entries:
+            size = bits // 8
+            values[index] = int.from_bytes(data[offset:offset + size], 'little',
+                                           signed=_RX_MAPPABLE[index][1])
+            offset += size
+        d.pending = values[codec.CONTROLWORD], values[codec.TARGET_TORQUE]
+        d.rpdo_seen = self._clock()
 
     def _on_sdo(self, d: SimulatedDrive, data: bytes) -> None:
         try:
@@ -316,51 +498,131 @@ class SimulatedDriveBus:
 
     @staticmethod
     def _sdo_read(d: SimulatedDrive, index: int, sub: int) -> bytes:
-        objects = {codec.MODES_OF_OPERATION: (d.mode, 1, True),
-                   codec.MODES_OF_OPERATION_DISPLAY: (d.mode, 1, True),
-                   codec.STATUSWORD: (d.statusword, 2, False),
-                   codec.DEVICE_TYPE: (DEVICE_TYPE_SERVO, 4, False)}
-        if index not in objects:
-            return codec.pack_sdo_abort(index, sub, codec.ABORT_NOT_IN_DICTIONARY)
-        if sub != 0:
-            return codec.pack_sdo_abort(index, sub, codec.ABORT_NO_SUBINDEX)
-        value, size, signed = objects[index]
-        return codec.pack_sdo_upload_response(index, sub, value, size, signed)
+        kind = _object_type(index, sub)
+        if kind is None:
+            known = any(_object_type(index, s) for s in range(9))
+            return codec.pack_sdo_abort(index, sub, codec.ABORT_NO_SUBINDEX if known
+                                        else codec.ABORT_NOT_IN_DICTIONARY)
+        size, signed = kind
+        return codec.pack_sdo_upload_response(index, sub, d.read(index, sub), size, signed)
 
     @staticmethod
     def _sdo_write(d: SimulatedDrive, index: int, sub: int, request: codec.Sdo) -> bytes:
-        if index in (codec.MODES_OF_OPERATION_DISPLAY, codec.STATUSWORD, codec.DEVICE_TYPE):
+        kind = _object_type(index, sub)
+        if kind is None:
+            known = any(_object_type(index, s) for s in range(9))
+            return codec.pack_sdo_abort(index, sub, codec.ABORT_NO_SUBINDEX if known
+                                        else codec.ABORT_NOT_IN_DICTIONARY)
+        size, signed = kind
+        if index in _READ_ONLY or (sub == 0 and (index in _MAPPING_OF or   # comm. records
+                                                  index == codec.CONSUMER_HEARTBEAT_TIME)):
             return codec.pack_sdo_abort(index, sub, codec.ABORT_WRITE_READ_ONLY)
-        if index != codec.MODES_OF_OPERATION:
-            return codec.pack_sdo_abort(index, sub, codec.ABORT_NOT_IN_DICTIONARY)
-        if sub != 0:
-            return codec.pack_sdo_abort(index, sub, codec.ABORT_NO_SUBINDEX)
-        if len(request.data) != 1:
+        if len(request.data) != size:
             return codec.pack_sdo_abort(index, sub, codec.ABORT_LENGTH_MISMATCH)
-        mode = request.value(signed=True)
-        if mode not in _MODES:
-            return codec.pack_sdo_abort(index, sub, codec.ABORT_VALUE_RANGE)
-        d.mode = mode
+        value = request.value(signed=signed)
+        code = SimulatedDriveBus._check_write(d, index, sub, value)
+        if code:
+            return codec.pack_sdo_abort(index, sub, code)
+        if index == codec.MODES_OF_OPERATION:
+            d.mode = value
+        else:
+            d.od[(index, sub)] = value
+        if index == codec.CONSUMER_HEARTBEAT_TIME:
+            d.consumer_seen = None
         return codec.pack_sdo_download_response(index, sub)
+
+    @staticmethod
+    def _check_write(d: SimulatedDrive, index: int, sub: int, value: int) -> int:
+        """The abort code a write of ``value`` to ``index:sub`` gets, 0 if it is fine."""
+        if index == codec.MODES_OF_OPERATION:
+            return 0 if value in _MODES else codec.ABORT_VALUE_RANGE
+        if index == codec.ABORT_CONNECTION_OPTION:
+            return 0 if 0 <= value <= 3 else codec.ABORT_VALUE_RANGE
+        if index == codec.QUICK_STOP_OPTION:
+            return 0 if 0 <= value <= 8 else codec.ABORT_VALUE_RANGE
+        if index in _MAPPING_OF:           # communication record
+            enabled = not d.od[(index, codec.PDO_COB_ID)] & codec.PDO_INVALID
+            if sub == codec.PDO_COB_ID and enabled and not value & codec.PDO_INVALID and \
+                    value & 0x7FF != d.od[(index, sub)] & 0x7FF:
+                return ABORT_PARAMETER     # a valid PDO's COB-ID cannot change
+            if sub == codec.PDO_TRANSMISSION_TYPE and not (
+                    value <= codec.SYNCHRONOUS_MAX or value >= 254):
+                return codec.ABORT_VALUE_RANGE
+            return 0
+        if index in _COMM_OF:              # mapping record
+            comm = _COMM_OF[index]
+            if not d.od[(comm, codec.PDO_COB_ID)] & codec.PDO_INVALID:
+                return ABORT_DEVICE_STATE  # CiA 301: disable the PDO first
+            mappable = _RX_MAPPABLE if comm == codec.RPDO1_COMMUNICATION else _TX_MAPPABLE
+            if sub == 0:
+                if value > 8:
+                    return codec.ABORT_VALUE_RANGE
+                entries = [codec.split_mapping_entry(d.od[(index, i)])
+                           for i in range(1, value + 1)]
+                if any(e[0] not in mappable or e[1] != 0 or e[2] != 8 * mappable[e[0]][0]
+                       for e in entries):
+                    return ABORT_MAPPING
+                return ABORT_PDO_LENGTH if sum(e[2] for e in entries) > 64 else 0
+            if d.od[(index, 0)] != 0:
+                return ABORT_DEVICE_STATE  # CiA 301: set the count to 0 first
+            entry = codec.split_mapping_entry(value)
+            if entry[0] not in mappable or entry[1] != 0 or entry[2] != 8 * mappable[entry[0]][0]:
+                return ABORT_MAPPING
+        return 0
 
     def _on_sync(self) -> None:
         self.sync_count += 1
+        now = self._clock()
         angle = np.asarray(self._plant.measured_motor_angle, dtype=float)
         velocity = np.asarray(self._plant.motor_velocity, dtype=float)
         torque = np.zeros(len(self.drives))
         for i, d in enumerate(self.drives):
+            self._watch(d, now)
             if d.nmt is not NmtState.OPERATIONAL:
                 continue
             self._apply_controlword(d)
+            self._stop_complete(d)
             torque[i] = d.torque
-            self._send_tpdos(d, [
-                self._msg(codec.TPDO1_BASE + d.node_id, codec.pack_tpdo1(
-                    d.statusword, int(codec.rad_to_counts(angle[i], d.counts_per_rev,
-                                                          d.direction)))),
-                self._msg(codec.TPDO2_BASE + d.node_id, codec.pack_tpdo2(
-                    int(codec.rad_to_counts(velocity[i], d.counts_per_rev, d.direction))))])
+            values = {codec.STATUSWORD: d.statusword,
+                      codec.POSITION_ACTUAL: int(codec.rad_to_counts(
+                          angle[i], d.counts_per_rev, d.direction)),
+                      codec.VELOCITY_ACTUAL: int(codec.rad_to_counts(
+                          velocity[i], d.counts_per_rev, d.direction))}
+            frames = []
+            for comm in (codec.TPDO1_COMMUNICATION, codec.TPDO2_COMMUNICATION):
+                cob, kind, entries = d.pdo(comm)
+                if cob is None or not 1 <= kind <= codec.SYNCHRONOUS_MAX or \
+                        self.sync_count % kind:
+                    continue
+                data = b''.join(values[index].to_bytes(bits // 8, 'little',
+                                                       signed=_TX_MAPPABLE[index][1])
+                                for index, _, bits in entries)
+                frames.append(self._msg(cob, data))
+            self._send_tpdos(d, frames)
         self.applied_torque = torque
         self._plant.step(torque)
+
+    def free_step(self) -> None:
+        """One period of the drives' own loop without a SYNC (the bridge is gone): the
+        watchdogs at the clock's time, the end of a finished quick stop, then the plant
+        with the torque each drive holds (its last target torque while enabled)."""
+        with self._lock:
+            now = self._clock()
+            for d in self.drives:
+                self._watch(d, now)
+                self._stop_complete(d)
+            self._flush(now)
+            torque = np.array([d.torque for d in self.drives])
+            self.applied_torque = torque
+            self.free_steps += 1
+            self._plant.step(torque)
+
+    @staticmethod
+    def _stop_complete(d: SimulatedDrive) -> None:
+        """Quick stop options 0..4 leave QUICK_STOP_ACTIVE for SWITCH_ON_DISABLED once the
+        motor is stopped (here: at once, torque 0); 5..8 stay."""
+        if d.state is State.QUICK_STOP_ACTIVE and d.od[(codec.QUICK_STOP_OPTION, 0)] <= 4:
+            d.state = State.SWITCH_ON_DISABLED
 
     def _apply_controlword(self, d: SimulatedDrive) -> None:
         controlword = d.controlword
@@ -370,6 +632,9 @@ class SimulatedDriveBus:
         new = drive_transition(d.state, controlword, d.controlword)
         if d.refuse_enable and d.state is State.SWITCH_ON_DISABLED:
             new = d.state
+        if d.state is State.QUICK_STOP_ACTIVE and new is State.OPERATION_ENABLED and \
+                not 5 <= d.od[(codec.QUICK_STOP_OPTION, 0)] <= 8:
+            new = d.state                  # transition 16 needs 0x605A = 5..8
         if d.state is State.FAULT and new is not State.FAULT:
             if d.fault_persistent:
                 new = d.state

@@ -268,8 +268,9 @@ def errors(diagnostics, name):
 
 
 def assert_all_stopped(rig: Rig):
-    """Every drive quick-stopped (or faulted) and no torque reaches the plant."""
-    assert rig.states() <= {S.QUICK_STOP_ACTIVE, S.FAULT}
+    """Every drive quick-stopped (0x605A = 2: then SWITCH_ON_DISABLED) or faulted, and no
+    torque reaches the plant."""
+    assert rig.states() <= {S.QUICK_STOP_ACTIVE, S.SWITCH_ON_DISABLED, S.FAULT}
     assert np.all(rig.sim.applied_torque == 0.0)
     assert np.all(rig.plant.torques[-1] == 0.0)
 
@@ -559,7 +560,7 @@ def test_drive_that_will_not_enable(make_rig):
                        match=r'^axis2 \(node 2\) stuck in SWITCH_ON_DISABLED after 0.2\d* s$'):
         rig.bridge.bring_up(0.2)
     assert rig.sim.drive('axis2').state is S.SWITCH_ON_DISABLED
-    assert rig.sim.drive('axis1').state is S.QUICK_STOP_ACTIVE   # it had reached OE
+    assert rig.sim.drive('axis1').state is S.SWITCH_ON_DISABLED   # quick-stopped (0x605A = 2)
     assert np.all(rig.sim.applied_torque == 0.0)
     result = rig.run(3, [1.0, 1.0, 1.0])                          # alive, nothing applied
     assert not result.operational and np.all(rig.sim.applied_torque == 0.0)

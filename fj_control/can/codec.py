@@ -60,8 +60,28 @@ MODES_OF_OPERATION_DISPLAY = 0x6061
 POSITION_ACTUAL = 0x6064
 VELOCITY_ACTUAL = 0x606C
 TARGET_TORQUE = 0x6071
+ABORT_CONNECTION_OPTION = 0x6007   # i16: reaction to a lost connection (heartbeat, RPDO)
+QUICK_STOP_OPTION = 0x605A         # i16: what quick stop does (CiA 402)
+MAX_TORQUE = 0x6072                # u16 [‰ of rated torque]
+MOTOR_RATED_TORQUE = 0x6076        # u32 [mN·m], the 1000 ‰ of 0x6071
 DEVICE_TYPE = 0x1000
 CYCLIC_SYNCHRONOUS_TORQUE = 10   # value of 0x6060 / 0x6061 for CST
+
+# -- CiA 301 communication objects ----------------------------------------------------
+CONSUMER_HEARTBEAT_TIME = 0x1016   # :01.. u32 = node id << 16 | time [ms]
+PRODUCER_HEARTBEAT_TIME = 0x1017   # u16 [ms]
+RPDO1_COMMUNICATION = 0x1400       # :01 COB-ID u32, :02 transmission type u8, :05 event timer u16 [ms]
+RPDO1_MAPPING = 0x1600             # :00 count u8, :01.. entries u32
+TPDO1_COMMUNICATION = 0x1800
+TPDO2_COMMUNICATION = 0x1801
+TPDO1_MAPPING = 0x1A00
+TPDO2_MAPPING = 0x1A01
+PDO_COB_ID, PDO_TRANSMISSION_TYPE, PDO_EVENT_TIMER = 1, 2, 5
+PDO_INVALID = 1 << 31              # COB-ID bit 31: the PDO does not exist (disabled)
+SYNCHRONOUS_MAX = 240              # transmission types 1..240: every n-th SYNC (0: acyclic)
+
+# 0x6007 abort connection option codes (CiA 402)
+ABORT_NO_ACTION, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
 
 I16_MIN, I16_MAX = -2 ** 15, 2 ** 15 - 1
 I32_MIN, I32_MAX = -2 ** 31, 2 ** 31 - 1
@@ -352,6 +372,35 @@ def unpack_tpdo1(data: bytes) -> tuple[int, int]:
     return _unpack(_TPDO1, data, 'TPDO1')
 
 
+def mapping_entry(index: int, subindex: int, bits: int) -> int:
+    """A PDO mapping entry (0x16xx / 0x1Axx sub 1..8): index << 16 | subindex << 8 | bits."""
+    return (index & 0xFFFF) << 16 | (subindex & 0xFF) << 8 | (bits & 0xFF)
+
+
+def split_mapping_entry(entry: int) -> tuple[int, int, int]:
+    """``(index, subindex, bits)`` of a PDO mapping entry."""
+    return entry >> 16 & 0xFFFF, entry >> 8 & 0xFF, entry & 0xFF
+
+
+def heartbeat_consumer_entry(node_id: int, time_ms: int) -> int:
+    """A 0x1016 sub-entry: monitor node ``node_id``'s heartbeat, ``time_ms`` consumer time
+    (bits 16..23 node id, bits 0..15 time in ms; 0 ms or node 0 disables the entry)."""
+    if not 0 <= time_ms <= 0xFFFF or not 0 <= node_id <= 127:
+        raise ValueError(f'heartbeat consumer entry: node {node_id}, {time_ms} ms out of range')
+    return node_id << 16 | time_ms
+
+
+def split_heartbeat_consumer_entry(entry: int) -> tuple[int, int]:
+    """``(node id, time [ms])`` of a 0x1016 sub-entry."""
+    return entry >> 16 & 0xFF, entry & 0xFFFF
+
+
+RPDO1_LAYOUT = (mapping_entry(CONTROLWORD, 0, 16), mapping_entry(TARGET_TORQUE, 0, 16))
+TPDO1_LAYOUT = (mapping_entry(STATUSWORD, 0, 16), mapping_entry(POSITION_ACTUAL, 0, 32))
+TPDO2_LAYOUT = (mapping_entry(VELOCITY_ACTUAL, 0, 32),)
+"""The mappings the frame layouts above assume (the bridge checks or writes them)."""
+
+
 def pack_tpdo2(velocity_counts: int) -> bytes:
     """TPDO2: velocity actual [counts/s, i32]."""
     return _TPDO2.pack(velocity_counts)
@@ -417,6 +466,37 @@ def frame_bits(data_length: int, worst_case: bool = False) -> int:
     """
     bits = 47 + 8 * data_length
     return bits + ((34 + 8 * data_length - 1) // 4 if worst_case else 0)
+
+
+def _crc15(bits: list[int]) -> int:
+    """CAN CRC-15 (polynomial 0x4599) of a bit sequence."""
+    crc = 0
+    for bit in bits:
+        top = (crc >> 14) & 1
+        crc = (crc << 1) & 0x7FFF
+        if bit ^ top:
+            crc ^= 0x4599
+    return crc
+
+
+def stuffed_frame_bits(cob: int, data: bytes) -> int:
+    """Exact bits on the wire of a standard data frame with these contents, interframe
+    space included: the stuffed part (SOF .. CRC, a stuff bit after five equal bits) plus
+    CRC delimiter, ACK slot and delimiter, 7 EOF and 3 IFS bits."""
+    n = len(data)
+    bits = [0] + [(cob >> (10 - i)) & 1 for i in range(11)] + [0, 0, 0] + \
+        [(n >> (3 - i)) & 1 for i in range(4)] + \
+        [(byte >> (7 - i)) & 1 for byte in data for i in range(8)]
+    crc = _crc15(bits)
+    bits += [(crc >> (14 - i)) & 1 for i in range(15)]
+    stuffed, run, last = 0, 0, None
+    for bit in bits:
+        run = run + 1 if bit == last else 1
+        last = bit
+        if run == 5:
+            stuffed += 1
+            last, run = 1 - bit, 1     # the stuff bit starts a new run
+    return len(bits) + stuffed + 13
 
 
 def cycle_bus_load(n_drives: int, period: float, bitrate: float,
