@@ -57,6 +57,7 @@ from typing import Callable, Mapping, Sequence
 import can
 import numpy as np
 
+from fj_control.can import codec
 from fj_control.can.cia402 import (SW_FAULT, SW_WARNING, Command, State, decode_state,
                                    next_controlword)
 from fj_control.can.codec import (CYCLIC_SYNCHRONOUS_TORQUE, EMCY_BASE, HEARTBEAT_BASE,
@@ -64,10 +65,10 @@ from fj_control.can.codec import (CYCLIC_SYNCHRONOUS_TORQUE, EMCY_BASE, HEARTBEA
                                   NMT_COB_ID, RPDO1_BASE, SDO_REQUEST_BASE, SDO_RESPONSE_BASE,
                                   SYNC_COB_ID, TPDO1_BASE, TPDO2_BASE, FrameError, NmtCommand,
                                   NmtState, Sdo, SdoKind, counts_to_rad, describe_sdo_abort,
-                                  pack_nmt, pack_rpdo1, pack_sdo_download, pack_sdo_upload,
-                                  pack_sync, permille_to_torque, torque_to_permille,
-                                  unpack_emcy, unpack_heartbeat, unpack_sdo_response,
-                                  unpack_tpdo1, unpack_tpdo2)
+                                  pack_heartbeat, pack_nmt, pack_rpdo1, pack_sdo_download,
+                                  pack_sdo_upload, pack_sync, permille_to_torque,
+                                  torque_to_permille, unpack_emcy, unpack_heartbeat,
+                                  unpack_sdo_response, unpack_tpdo1, unpack_tpdo2)
 
 BRIDGE = 'can_bridge'        # diagnostic names that are not a drive
 BUS = 'can_bus'
@@ -96,6 +97,59 @@ class Diagnostic:
 
 class BringUpError(RuntimeError):
     """Bring-up or reset did not reach OPERATION_ENABLED on every drive (message says why)."""
+
+
+@dataclass(frozen=True)
+class DriveProtection:
+    """What the bridge writes into each drive and checks at bring-up (CiA 301 / 402).
+
+    The bridge is a heartbeat producer (COB-ID 0x700 + ``node_id``, every
+    ``heartbeat_period`` s, from the start of a bring-up on); each drive's heartbeat
+    consumer 0x1016:01 is set to watch it with ``consumer_time`` (bits 16..23 node id,
+    bits 0..15 the time in ms), its RPDO1 deadline 0x1400:05 to ``rpdo_timeout`` (0: not
+    written) and its abort connection option 0x6007 to ``abort_connection`` (3: quick
+    stop). Every written value is read back. With ``check_settings`` the bridge reads
+    0x6076 (must be the rated torque), 0x6072 (the torque limit), 0x605A (must be
+    ``quick_stop_option``), 0x1017 (at most half the bridge's heartbeat_timeout) and the
+    PDO records (COB-IDs, synchronous transmission, the mapping of codec.*_LAYOUT); with
+    ``configure_pdos`` it first writes those records by the CiA 301 procedure.
+    """
+
+    node_id: int = 127
+    heartbeat_period: float = 0.005
+    consumer_time: float = 0.02
+    rpdo_timeout: float = 0.01
+    abort_connection: int = codec.ABORT_QUICK_STOP
+    quick_stop_option: int = 2
+    check_settings: bool = True
+    configure_pdos: bool = False
+
+    def __post_init__(self) -> None:
+        error = validate_protection(self)
+        if error:
+            raise ValueError(error)
+
+
+def validate_protection(p: DriveProtection) -> str:
+    """Why ``p`` cannot protect the drives, or ''."""
+    if not isinstance(p.node_id, int) or not 1 <= p.node_id <= 127:
+        return f"heartbeat 'node_id' must be 1..127, got {p.node_id!r}"
+    if not math.isfinite(p.heartbeat_period) or p.heartbeat_period <= 0.0:
+        return f'heartbeat_period must be positive, got {p.heartbeat_period!r}'
+    if not 2 * p.heartbeat_period <= p.consumer_time <= 65.535:
+        return (f'drive consumer_time ({p.consumer_time:g} s) must cover two bridge '
+                f'heartbeats ({2 * p.heartbeat_period:g} s) and fit 16 bits of ms')
+    if not 0.0 <= p.rpdo_timeout <= 65.535:
+        return f'rpdo_timeout must be 0 (off) .. 65.535 s, got {p.rpdo_timeout!r}'
+    if p.abort_connection not in (codec.ABORT_FAULT, codec.ABORT_DISABLE_VOLTAGE,
+                                  codec.ABORT_QUICK_STOP):
+        return (f'abort_connection (0x6007) must be 1 (fault), 2 (disable voltage) or 3 '
+                f'(quick stop), got {p.abort_connection!r}')
+    if p.quick_stop_option not in (1, 2, 3, 4):
+        return (f'quick_stop_option (0x605A) must be 1..4 (stop, then SWITCH_ON_DISABLED: '
+                f'5..8 would let a controlword 0x0F re-enable a quick-stopped drive), got '
+                f'{p.quick_stop_option!r}')
+    return ''
 
 
 @dataclass(frozen=True)
@@ -214,6 +268,7 @@ class _Drive:
     def __init__(self, index: int, cfg: JointConfig) -> None:
         self.index = index
         self.cfg = cfg
+        self.malformed = 0              # frames of this drive that did not decode
         self.forget()
 
     def forget(self) -> None:
@@ -228,6 +283,32 @@ class _Drive:
         self.missed = 0
         self.sdo: Sdo | None = None
         self.fault = ''
+        self.jobs: deque[_Job] = deque()   # SDO transfers still to do at bring-up
+        self.asked = False              # the first job's request is on the bus
+        self.reached = False            # reported OPERATION_ENABLED since the enable
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One SDO transfer of the bring-up and what the reply must satisfy."""
+
+    request: bytes
+    index: int
+    subindex: int
+    text: str                                   # 'write 0x6060:00 (modes of operation) = 10'
+    check: Callable[[Sdo], str] | None = None   # why the reply is wrong, '' if right
+
+
+class Phase(enum.Enum):
+    """Where a bridge is between :meth:`BridgeCore.begin` and torque on the drives."""
+
+    IDLE = 'idle'            # never brought up, or a bring-up failed (then tripped)
+    CONFIGURE = 'configure'  # SDO: protection written and read back, settings checked
+    START = 'start'          # NMT start sent, waiting for OPERATIONAL heartbeats
+    WALK = 'walk'            # controlwords towards SWITCHED_ON
+    READY = 'ready'          # every drive SWITCHED_ON: waiting for enable(torque)
+    ENABLING = 'enabling'    # 0x0F with the first torque sent, waiting for OPERATION_ENABLED
+    ENABLED = 'enabled'      # every drive reported OPERATION_ENABLED
 
 
 class BridgeCore:
@@ -247,7 +328,9 @@ class BridgeCore:
     clock, sleep : callables
         Bridge time [s] and a way to wait, for :meth:`bring_up` / :meth:`reset`.
     rx_timeout : float, optional
-        Longest wall-clock wait for a cycle's TPDOs [s]; default ``period / 2``.
+        Longest wait for a cycle's TPDOs [s] on ``rx_clock``; default ``period / 2``.
+    rx_clock : callable, optional
+        The clock of that wait (default ``time.monotonic``; a wire model's in tests).
     send_timeout : float, optional
         Timeout of one ``bus.send`` [s]; default ``period``.
     feedback_timeout_periods : int
@@ -255,6 +338,12 @@ class BridgeCore:
     command_quick_stop_periods : int, optional
         Trip (quick stop) when the torque command is older than this; default
         ``2 * command_timeout_periods``.
+    protection : DriveProtection, optional
+        Heartbeat producer and what is written into / checked in the drives; default
+        ``DriveProtection()``.
+    error_frame_limit : int
+        Error frames tolerated per ``error_frame_window`` s before a trip (counted and
+        reported below that); error passive and bus off trip at once.
     """
 
     def __init__(self, bus: can.BusABC, joints: Sequence[JointConfig], period: float,
@@ -262,8 +351,11 @@ class BridgeCore:
                  clock: Callable[[], float] = time.monotonic, *,
                  sleep: Callable[[float], None] = time.sleep,
                  rx_timeout: float | None = None, send_timeout: float | None = None,
+                 rx_clock: Callable[[], float] = time.monotonic,
                  feedback_timeout_periods: int = 3,
                  command_quick_stop_periods: int | None = None,
+                 protection: DriveProtection | None = None,
+                 error_frame_limit: int = 10, error_frame_window: float = 1.0,
                  max_diagnostics: int = 1000) -> None:
         joints = tuple(joints)
         error = validate_joints(joints)
@@ -277,6 +369,12 @@ class BridgeCore:
             raise ValueError('need 1 <= command_timeout_periods <= command_quick_stop_periods')
         if feedback_timeout_periods < 0:
             raise ValueError('feedback_timeout_periods must be >= 0')
+        self.protection = DriveProtection() if protection is None else protection
+        if self.protection.node_id in {j.node_id for j in joints}:
+            raise ValueError(f'the bridge heartbeat node id {self.protection.node_id} is a '
+                             f'drive\'s node id')
+        if error_frame_limit < 0 or not error_frame_window > 0.0:
+            raise ValueError('error_frame_limit must be >= 0 and error_frame_window > 0')
         self.joints = joints
         self._bus = bus
         self._period = float(period)
@@ -286,9 +384,14 @@ class BridgeCore:
         self._eps = 1e-6 * self._period
         self._feedback_timeout = feedback_timeout_periods
         self._clock, self._sleep = clock, sleep
+        self._rx_clock = rx_clock
         self._rx_timeout = self._period / 2 if rx_timeout is None else float(rx_timeout)
         self._send_timeout = self._period if send_timeout is None else float(send_timeout)
         self._max_rx = 32 + 8 * len(joints)
+        self._error_limit, self._error_window = int(error_frame_limit), float(error_frame_window)
+        self._error_times: deque[float] = deque()
+        self.error_frames = 0           # every error frame seen
+        self.error_kinds: dict[str, int] = {}
 
         self._rated = np.array([j.rated_torque for j in joints])
         self._limit = np.array([j.torque_limit for j in joints])
@@ -309,12 +412,17 @@ class BridgeCore:
         self._torque = np.zeros(n)
         self._commanded = np.zeros(n)
         self._command_time: float | None = None
-        self._enabled = False           # the last bring-up / reset succeeded
+        self._phase = Phase.IDLE
+        self._what = 'bring-up'
+        self._start = self._deadline = 0.0
+        self._clear_faults = False
         self._tripped = False
         self._trip_reason = ''
         self._active: set = set()       # conditions reported and not yet cleared
         self._diagnostics: deque[Diagnostic] = deque(maxlen=max_diagnostics)
         self._sent = False              # send_cycle put its SYNC on the bus
+        self._next_heartbeat: float | None = None
+        self.failure = ''               # why the last bring-up failed ('' if it did not)
         self.malformed_frames = 0
 
     # -- public API ---------------------------------------------------------------
@@ -324,8 +432,22 @@ class BridgeCore:
         return self._period
 
     @property
+    def _enabled(self) -> bool:
+        return self._phase in (Phase.ENABLING, Phase.ENABLED)
+
+    @property
+    def phase(self) -> Phase:
+        """Where the bring-up is (:class:`Phase`)."""
+        return self._phase
+
+    @property
+    def ready(self) -> bool:
+        """Every drive SWITCHED_ON and nothing tripped: :meth:`enable` may be called."""
+        return self._phase is Phase.READY and not self._tripped
+
+    @property
     def operational(self) -> bool:
-        """True when brought up and not tripped: torque commands reach the drives."""
+        """True when enabled and not tripped: torque commands reach the drives."""
         return self._enabled and not self._tripped
 
     @property
@@ -338,25 +460,64 @@ class BridgeCore:
         """The reason of the latched trip, '' if none."""
         return self._trip_reason
 
-    def bring_up(self, timeout: float, clear_faults: bool = False) -> None:
-        """Start every drive and walk it to OPERATION_ENABLED in CST, or raise BringUpError.
+    @property
+    def malformed_by_drive(self) -> dict[str, int]:
+        """Frames that did not decode, per drive name (since construction)."""
+        return {d.cfg.name: d.malformed for d in self._drives}
 
-        NMT start per node (confirmed by a heartbeat reporting OPERATIONAL); SDO write
-        0x6060 = 10 and read back 0x6061; then RPDO/SYNC steps every ``period`` with
-        torque 0 and the controlwords of :func:`next_controlword` until every drive
-        reports OPERATION_ENABLED. A drive in FAULT is reset only if ``clear_faults``.
-        On error all drives get a quick stop and the message names the drive and where
-        it stuck, e.g. 'axis3 (node 3) stuck in SWITCH_ON_DISABLED after 0.5 s'.
+    def bring_up(self, timeout: float, clear_faults: bool = False, torque=None) -> None:
+        """Configure, start and enable every drive, or raise BringUpError (blocking).
+
+        :func:`bring_up_all` of this bridge alone, then :meth:`enable` with ``torque``
+        (default 0 N·m: the caller asks for no holding torque) and cycles until every
+        drive reports OPERATION_ENABLED. On error all drives get a quick stop and the
+        message names the drive and where it stuck, e.g. 'axis3 (node 3) stuck in
+        SWITCH_ON_DISABLED after 0.5 s'.
         """
-        for d in self._drives:
-            d.forget()
-        self._run('bring-up', timeout, clear_faults)
+        what = 'reset' if clear_faults else 'bring-up'
+        bring_up_all([self], timeout, clear_faults, self._clock, self._sleep, what)
+        enable_all([self], [np.zeros(len(self.joints)) if torque is None else torque],
+                   self._clock(), self._sleep)
 
-    def reset(self, timeout: float) -> None:
-        """Clear faults on request: torque 0 first, fault-reset edge, re-walk to
-        OPERATION_ENABLED (drives that rebooted are reconfigured). BringUpError if a
-        drive does not come back."""
-        self._run('reset', timeout, True)
+    def reset(self, timeout: float, torque=None) -> None:
+        """Clear faults on request: torque 0, fault-reset edge, re-walk (drives that rebooted
+        are reconfigured), enable with ``torque``. BringUpError if a drive does not come
+        back."""
+        self.bring_up(timeout, True, torque)
+
+    def begin(self, what: str, now: float, timeout: float, clear_faults: bool) -> None:
+        """Start a bring-up (``what``: 'bring-up' or 'reset') that the following cycles
+        carry out: SDO configuration and checks, NMT start, walk to SWITCHED_ON, then
+        :attr:`ready`. Torque is 0 and the trip is cleared; faults in the drives are
+        reset only with ``clear_faults``. Past ``now + timeout`` without being enabled
+        the bridge trips, naming each drive that held it up."""
+        self._what, self._start, self._deadline = what, float(now), float(now) + timeout
+        self._clear_faults = clear_faults
+        self.failure = ''
+        self._tripped = False
+        self._trip_reason = ''
+        self._active.clear()
+        self._commanded = np.zeros_like(self._commanded)
+        self._command_time = None
+        self._phase = Phase.CONFIGURE
+        for d in self._drives:
+            if what == 'bring-up':
+                d.forget()
+            d.fault = ''
+            d.missed = 0
+            d.reached = False
+            d.asked = False
+            d.jobs = deque() if d.configured else deque(self._jobs(d))
+
+    def enable(self, torques, now: float) -> None:
+        """Enable every drive in the next cycle, with ``torques`` [N·m] (N,) in the same
+        RPDO as controlword 0x0F: the holding torque the controller asked for. ValueError
+        unless :attr:`ready` (or on a bad torque, see :meth:`set_torque`)."""
+        if not self.ready:
+            raise ValueError(f'enable needs every drive SWITCHED_ON (phase {self._phase.value}'
+                             f'{", tripped: " + self._trip_reason if self._tripped else ""})')
+        self.set_torque(torques, now)
+        self._phase = Phase.ENABLING
 
     def stop(self, reason: str, now: float) -> None:
         """Trip on request (e.g. an e-stop service): the next cycle quick-stops all drives."""
@@ -385,29 +546,41 @@ class BridgeCore:
         return self.receive_cycle(now)
 
     def send_cycle(self, now: float) -> None:
-        """First half of :meth:`cycle`: watchdogs, then the RPDOs and the SYNC.
+        """First half of :meth:`cycle`: watchdogs, heartbeat, then the RPDOs and the SYNC.
 
         A bridge with several buses sends on all of them before receiving on any, so
         every bus gets its SYNC at (nearly) the same instant. Frames that came in since
         the last cycle (heartbeats, EMCYs) are handled first, so a late cycle does not
         read as a lost heartbeat and an EMCY stops this cycle's RPDOs already.
+
+        The controlword is state-aware: 0x0F (enable operation) only to a drive whose
+        last statusword showed OPERATION_ENABLED, or in the enable cycle to one in
+        SWITCHED_ON; every other drive gets the walk of the bring-up or, tripped, 0x02.
         """
         self._receive(now, False)
         self._watch_time(now)
-        if self.operational:
-            controlword = Command.ENABLE_OPERATION.value
-            torque = self._commanded if self._command_age(now) <= self._stale_after + self._eps \
-                else np.zeros_like(self._commanded)
+        self._produce_heartbeat(now)
+        zero = np.zeros_like(self._commanded)
+        if self._tripped or self._phase is Phase.IDLE:
+            controlwords, torque = [Command.QUICK_STOP.value] * len(self._drives), zero
+        elif self._enabled:
+            fresh = self._command_age(now) <= self._stale_after + self._eps
+            torque = self._commanded if fresh else zero
+            controlwords = [self._cyclic_controlword(d) for d in self._drives]
         else:
-            controlword = Command.QUICK_STOP.value
-            torque = np.zeros_like(self._commanded)
-        self._sent = self._send_pdos(now, [controlword] * len(self._drives), torque)
+            for d in self._drives:
+                self._ask(d, now)
+            controlwords = [self._walk_controlword(d) for d in self._drives]
+            torque = zero
+        self._sent = self._send_pdos(now, controlwords, torque)
 
     def receive_cycle(self, now: float) -> CycleResult:
-        """Second half of :meth:`cycle`: the TPDOs of this SYNC, statusword checks."""
+        """Second half of :meth:`cycle`: the TPDOs of this SYNC, statusword checks, and the
+        next step of a bring-up."""
         self._receive(now, self._sent)
         self._sent = False
         self._watch_drives(now)
+        self._advance(now)
         return CycleResult(
             position=counts_to_rad(self._position_counts, self._cpr, self._direction),
             velocity=counts_to_rad(self._velocity_counts, self._cpr, self._direction),
@@ -416,8 +589,7 @@ class BridgeCore:
             operational=self.operational, fault=self._trip_reason)
 
     def poll(self, now: float) -> None:
-        """Handle the frames waiting on the bus (heartbeats, EMCYs) without sending a SYNC,
-        e.g. after another bus's blocking bring-up."""
+        """Handle the frames waiting on the bus (heartbeats, EMCYs) without sending a SYNC."""
         self._receive(now, False)
 
     def status(self) -> tuple[DriveStatus, ...]:
@@ -444,108 +616,180 @@ class BridgeCore:
         return out
 
     # -- bring-up -----------------------------------------------------------------
-    def _run(self, what: str, timeout: float, clear_faults: bool) -> None:
-        start = self._clock()
-        deadline = start + timeout
-        self._enabled = self._tripped = False
-        self._trip_reason = ''
-        self._active.clear()
-        self._commanded = np.zeros_like(self._commanded)
-        self._command_time = None
-        for d in self._drives:
-            d.fault = ''
-            d.missed = 0
-        # Torque 0 with bit 7 low first: the fault-reset edge comes from the walk.
-        self._exchange(start, [Command.QUICK_STOP.value] * len(self._drives), self._commanded)
+    def _jobs(self, d: _Drive) -> list[_Job]:
+        """The SDO transfers that configure and check drive ``d``, in order."""
+        p, j, jobs = self.protection, d.cfg, []
 
-        for d in self._drives:
-            if d.nmt is not NmtState.OPERATIONAL:
-                d.nmt = None    # unknown until a heartbeat after the command
-                self._send(NMT_COB_ID, pack_nmt(NmtCommand.START, d.cfg.node_id), start)
-        self._wait(what, start, deadline, lambda now: self._receive(now, False),
-                   lambda now, d: None if d.nmt is NmtState.OPERATIONAL else self._nmt_blocker(d))
+        def read(index, sub, name, check):
+            jobs.append(_Job(pack_sdo_upload(index, sub), index, sub,
+                             f'read 0x{index:04X}:{sub:02X} ({name})', check))
 
-        for d in self._drives:
-            if not d.configured:
-                self._configure(what, d, start, deadline)
+        def write(index, sub, name, value, size, signed=False, verify=True):
+            jobs.append(_Job(pack_sdo_download(index, sub, value, size, signed), index, sub,
+                             f'write 0x{index:04X}:{sub:02X} ({name}) = {_hex(value, size)}'))
+            if verify:
+                read(index, sub, name, _equals(value, size, signed,
+                                               f'0x{index:04X}:{sub:02X} ({name})'))
 
-        def step(now: float) -> None:
-            controlwords = [self._walk_controlword(d, clear_faults) for d in self._drives]
-            self._exchange(now, controlwords, np.zeros_like(self._commanded))
-            self._watch_drives(now)
+        if p.check_settings:
+            rated = round(1000 * j.rated_torque)
+            read(codec.MOTOR_RATED_TORQUE, 0, 'motor rated torque', _equals(
+                rated, 4, False, f'0x6076 motor rated torque [mN·m] (rated_torque '
+                f'{j.rated_torque:g} N·m)'))
+            limit = round(1000 * j.torque_limit / j.rated_torque)
+            read(codec.MAX_TORQUE, 0, 'max torque', _equals(
+                limit, 2, False, f'0x6072 max torque [‰ of rated] (torque_limit '
+                f'{j.torque_limit:g} N·m)'))
+            read(codec.QUICK_STOP_OPTION, 0, 'quick stop option code', _equals(
+                p.quick_stop_option, 2, True, '0x605A quick stop option code'))
+            most = self._heartbeat_timeout / 2
 
-        def hint() -> str:
-            faulted = any(d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE)
-                          for d in self._drives)
-            return ' (reset() clears faults)' if faulted and not clear_faults else ''
+            def producer(reply: Sdo) -> str:
+                ms = reply.value()
+                return '' if 0 < ms <= round(most * 1000) else (
+                    f'0x1017 producer heartbeat time is {ms} ms, expected 1..'
+                    f'{round(most * 1000)} ms (half the bridge\'s heartbeat_timeout '
+                    f'{self._heartbeat_timeout:g} s)')
+            read(codec.PRODUCER_HEARTBEAT_TIME, 0, 'producer heartbeat time', producer)
+        layouts = ((codec.RPDO1_COMMUNICATION, codec.RPDO1_MAPPING, RPDO1_BASE,
+                    codec.RPDO1_LAYOUT, 'RPDO1'),
+                   (codec.TPDO1_COMMUNICATION, codec.TPDO1_MAPPING, TPDO1_BASE,
+                    codec.TPDO1_LAYOUT, 'TPDO1'),
+                   (codec.TPDO2_COMMUNICATION, codec.TPDO2_MAPPING, TPDO2_BASE,
+                    codec.TPDO2_LAYOUT, 'TPDO2'))
+        for comm, mapping, base, layout, name in layouts:
+            cob = base + j.node_id
+            if p.configure_pdos:     # CiA 301: disable, count 0, entries, count, enable
+                write(comm, 1, f'{name} COB-ID', cob | codec.PDO_INVALID, 4, verify=False)
+                write(mapping, 0, f'{name} mapped objects', 0, 1, verify=False)
+                for i, entry in enumerate(layout, 1):
+                    write(mapping, i, f'{name} mapping {i}', entry, 4, verify=False)
+                write(mapping, 0, f'{name} mapped objects', len(layout), 1, verify=False)
+                write(comm, 2, f'{name} transmission type', 1, 1, verify=False)
+                write(comm, 1, f'{name} COB-ID', cob, 4, verify=False)
+            if p.check_settings or p.configure_pdos:
+                read(comm, 1, f'{name} COB-ID', _equals(cob, 4, False, f'0x{comm:04X}:01 '
+                                                        f'{name} COB-ID (valid)'))
+                rx = name.startswith('R')
+                read(comm, 2, f'{name} transmission type', _sync_type(comm, name, rx))
+                read(mapping, 0, f'{name} mapped objects', _equals(
+                    len(layout), 1, False, f'0x{mapping:04X}:00 {name} number of mapped '
+                    f'objects'))
+                for i, entry in enumerate(layout, 1):
+                    read(mapping, i, f'{name} mapping {i}', _equals(
+                        entry, 4, False, f'0x{mapping:04X}:{i:02X} {name} mapped object'))
+        write(codec.CONSUMER_HEARTBEAT_TIME, 1, 'consumer heartbeat time',
+              codec.heartbeat_consumer_entry(p.node_id, round(p.consumer_time * 1000)), 4)
+        write(codec.ABORT_CONNECTION_OPTION, 0, 'abort connection option code',
+              p.abort_connection, 2, signed=True)
+        if p.rpdo_timeout > 0.0:
+            write(codec.RPDO1_COMMUNICATION, codec.PDO_EVENT_TIMER, 'RPDO1 event timer',
+                  round(p.rpdo_timeout * 1000), 2)
+        jobs.append(_Job(pack_sdo_download(MODES_OF_OPERATION, 0, CYCLIC_SYNCHRONOUS_TORQUE,
+                                           1, signed=True), MODES_OF_OPERATION, 0,
+                         'write 0x6060:00 (modes of operation) = 10'))
 
-        self._wait(what, start, deadline, step,
-                   lambda now, d: self._blocker(d, now), hint)
-        now = self._clock()
-        self._enabled = True
-        self._command_time = now
-        self._report(Level.OK, BRIDGE, f'{what}: {len(self._drives)} drives in '
-                     f'OPERATION_ENABLED (CST) after {now - start:.3g} s', now)
+        def cst(reply: Sdo) -> str:
+            mode = reply.value(signed=True)
+            return '' if mode == CYCLIC_SYNCHRONOUS_TORQUE else (
+                f'modes of operation display 0x6061 is {mode}, expected 10 (cyclic '
+                f'synchronous torque)')
+        jobs.append(_Job(pack_sdo_upload(MODES_OF_OPERATION_DISPLAY, 0),
+                         MODES_OF_OPERATION_DISPLAY, 0,
+                         'read 0x6061:00 (modes of operation display)', cst))
+        return jobs
 
-    def _wait(self, what: str, start: float, deadline: float, step: Callable[[float], None],
-              blocker: Callable[[float, _Drive], str | None],
-              hint: Callable[[], str] = str) -> None:
-        """Run ``step(now)`` every period until no drive has a blocker; raise on a trip or
-        at the deadline, naming each blocked drive (then ``hint()``)."""
-        while True:
-            now = self._clock()
-            step(now)
-            if self._tripped:
-                raise self._fail(f'{what} aborted: {self._trip_reason}', now)
-            blocked = [(d, b) for d in self._drives if (b := blocker(now, d)) is not None]
-            if not blocked:
-                return
-            if now >= deadline:
-                for d, b in blocked:       # each blocked drive gets its own ERROR
-                    d.fault = f'{d.cfg.label} {b} after {now - start:.3g} s'
-                    self._report(Level.ERROR, d.cfg.name, f'{what} failed: {d.fault}', now)
-                raise self._fail('; '.join(f'{d.cfg.label} {b} after {now - start:.3g} s'
-                                           for d, b in blocked) + hint(), now)
-            self._sleep(self._period)
+    def _ask(self, d: _Drive, now: float) -> None:
+        """Put ``d``'s next SDO request on the bus if none is outstanding."""
+        if self._phase is Phase.CONFIGURE and d.jobs and not d.asked:
+            d.sdo = None
+            d.asked = self._send(SDO_REQUEST_BASE + d.cfg.node_id, d.jobs[0].request, now)
 
-    def _fail(self, message: str, now: float) -> BringUpError:
-        self._enabled = False
-        self._trip(BRIDGE, message, now)
-        self._exchange(now, [Command.QUICK_STOP.value] * len(self._drives),
-                       np.zeros_like(self._commanded))
-        return BringUpError(message)
-
-    def _configure(self, what: str, d: _Drive, start: float, deadline: float) -> None:
-        """0x6060 := 10 (CST) by SDO, confirmed by reading 0x6061."""
-        self._sdo(what, d, pack_sdo_download(MODES_OF_OPERATION, 0, CYCLIC_SYNCHRONOUS_TORQUE,
-                                             1, signed=True),
-                  MODES_OF_OPERATION, 'write 0x6060:00 (modes of operation) = 10',
-                  start, deadline)
-        reply = self._sdo(what, d, pack_sdo_upload(MODES_OF_OPERATION_DISPLAY, 0),
-                          MODES_OF_OPERATION_DISPLAY,
-                          'read 0x6061:00 (modes of operation display)', start, deadline)
-        mode = reply.value(signed=True)
-        if mode != CYCLIC_SYNCHRONOUS_TORQUE:
-            raise self._fail(f'{d.cfg.label} modes of operation display 0x6061 is {mode}, '
-                             f'expected 10 (cyclic synchronous torque)', self._clock())
-        d.configured = True
-
-    def _sdo(self, what: str, d: _Drive, request: bytes, index: int, text: str,
-             start: float, deadline: float) -> Sdo:
-        d.sdo = None
-        self._send(SDO_REQUEST_BASE + d.cfg.node_id, request, self._clock())
-        self._wait(what, start, deadline, lambda now: self._receive(now, False),
-                   lambda now, e: None if e is not d or d.sdo is not None
-                   else f'sent no SDO response to {text}')
-        reply = d.sdo
+    def _on_sdo_reply(self, d: _Drive, now: float) -> None:
+        """Check the reply to ``d``'s outstanding request; the next request follows."""
+        job, reply = d.jobs[0], d.sdo
+        d.sdo, d.asked = None, False
         if reply.kind is SdoKind.ABORT:
-            raise self._fail(f'{d.cfg.label} SDO {text} aborted: '
-                             f'{describe_sdo_abort(reply.abort_code)}', self._clock())
-        expected = SdoKind.UPLOAD if request[0] >> 5 == 2 else SdoKind.DOWNLOAD
-        if reply.kind is not expected or (reply.index, reply.subindex) != (index, 0):
-            raise self._fail(f'{d.cfg.label} SDO {text}: unexpected reply {reply}',
-                             self._clock())
-        return reply
+            self._fail(f'{d.cfg.label} SDO {job.text} aborted: '
+                       f'{describe_sdo_abort(reply.abort_code)}', now)
+            return
+        expected = SdoKind.UPLOAD if job.request[0] >> 5 == 2 else SdoKind.DOWNLOAD
+        if reply.kind is not expected or (reply.index, reply.subindex) != (job.index,
+                                                                          job.subindex):
+            self._fail(f'{d.cfg.label} SDO {job.text}: unexpected reply {reply}', now)
+            return
+        error = job.check(reply) if job.check is not None else ''
+        if error:
+            self._fail(f'{d.cfg.label} {error}', now)
+            return
+        d.jobs.popleft()
+        if not d.jobs:
+            d.configured = True
+        self._ask(d, now)
+
+    def _advance(self, now: float) -> None:
+        """The next bring-up step once every drive has done the current one."""
+        if self._tripped or self._phase in (Phase.IDLE, Phase.ENABLED):
+            return
+        phase = self._phase
+        if phase is Phase.CONFIGURE and all(not d.jobs for d in self._drives):
+            self._phase = phase = Phase.START
+            for d in self._drives:
+                if d.nmt is not NmtState.OPERATIONAL:
+                    d.nmt = None    # unknown until a heartbeat after the command
+                    self._send(NMT_COB_ID, pack_nmt(NmtCommand.START, d.cfg.node_id), now)
+            return
+        blocked = [(d, b) for d in self._drives if (b := self._blocker(d, now)) is not None]
+        if not blocked:
+            if phase is Phase.READY:
+                self._deadline_check(now)
+            elif phase is Phase.START:
+                self._phase = Phase.WALK
+            elif phase is Phase.WALK:
+                self._phase = Phase.READY
+            elif phase is Phase.ENABLING:
+                self._phase = Phase.ENABLED
+                self._report(Level.OK, BRIDGE, f'{self._what}: {len(self._drives)} drives in '
+                             f'OPERATION_ENABLED (CST) after {now - self._start:.3g} s', now)
+            return
+        if phase is Phase.READY:       # a drive left SWITCHED_ON while waiting
+            d, b = blocked[0]
+            self._fail(f'{d.cfg.label} {b} while waiting to be enabled', now)
+            return
+        if now >= self._deadline - self._eps:
+            faulted = any(d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE)
+                          for d, _ in blocked)
+            hint = ' (reset() clears faults)' if faulted and not self._clear_faults else ''
+            for d, b in blocked:       # each blocked drive gets its own ERROR
+                d.fault = f'{d.cfg.label} {b} after {now - self._start:.3g} s'
+                self._report(Level.ERROR, d.cfg.name, f'{self._what} failed: {d.fault}', now)
+            self._fail('; '.join(f'{d.cfg.label} {b} after {now - self._start:.3g} s'
+                                 for d, b in blocked) + hint, now)
+
+    def fail(self, message: str, now: float) -> None:
+        """End a bring-up with ``message`` (e.g. another bus failed): trip, none enabled."""
+        self._fail(message, now)
+
+    def _fail(self, message: str, now: float) -> None:
+        self._phase = Phase.IDLE
+        if not self._tripped:
+            self.failure = message
+        self._trip(BRIDGE, message, now)
+
+    def failure_reason(self) -> str:
+        """Why the last bring-up failed: its own message, or 'X aborted: <trip>'."""
+        if self.failure:
+            return self.failure
+        return f'{self._what} aborted: {self._trip_reason}' if self._tripped else ''
+
+
+    def _deadline_check(self, now: float) -> None:
+        """READY is held only until the bring-up deadline: without a torque to enable with,
+        the bring-up fails."""
+        if self._phase is Phase.READY and not self._tripped and \
+                now >= self._deadline - self._eps:
+            self._fail(f'no torque command to enable with within '
+                       f'{self._deadline - self._start:.3g} s of the {self._what}', now)
 
     @staticmethod
     def _nmt_blocker(d: _Drive) -> str:
@@ -554,27 +798,52 @@ class BridgeCore:
         return f'stuck in NMT {d.nmt.name}'
 
     def _blocker(self, d: _Drive, now: float) -> str | None:
-        """Why ``d`` is not ready for torque, or None."""
-        if d.last_heartbeat is None:
+        """Why ``d`` has not finished the current bring-up phase, or None."""
+        if self._phase is Phase.CONFIGURE:
+            return f'sent no SDO response to {d.jobs[0].text}' if d.jobs else None
+        if d.last_heartbeat is None or (self._phase is Phase.START and d.nmt is None):
             return 'sent no heartbeat'
         age = now - d.last_heartbeat
         if age > self._heartbeat_timeout + self._eps:
             return f'lost its heartbeat (none for {age:.3g} s)'
         if d.nmt is not NmtState.OPERATIONAL:
             return self._nmt_blocker(d)
+        if self._phase is Phase.START:
+            return None
+        target = State.OPERATION_ENABLED if self._phase is Phase.ENABLING else \
+            State.SWITCHED_ON
         if d.state is None:
             return 'stuck in UNKNOWN (no TPDO1)'
-        if d.state is not State.OPERATION_ENABLED:
+        if d.state is not target:
             return f'stuck in {d.state.name}'
         return None
 
-    @staticmethod
-    def _walk_controlword(d: _Drive, clear_faults: bool) -> int:
-        if d.state is None:
+    def _walk_controlword(self, d: _Drive) -> int:
+        """Towards SWITCHED_ON (FAULT only with clear_faults); QUICK_STOP before any TPDO1
+        and while configuring."""
+        if d.state is None or self._phase in (Phase.CONFIGURE, Phase.START):
             return Command.QUICK_STOP.value
-        if d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) and not clear_faults:
+        if d.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) and not self._clear_faults:
             return Command.DISABLE_VOLTAGE.value
-        return next_controlword(d.state, State.OPERATION_ENABLED, d.controlword)
+        return next_controlword(d.state, State.SWITCHED_ON, d.controlword)
+
+    def _cyclic_controlword(self, d: _Drive) -> int:
+        """0x0F only to a drive that showed OPERATION_ENABLED (or SWITCHED_ON while
+        enabling); any other drive gets 0x02 and the trip follows in the receive."""
+        if d.state is State.OPERATION_ENABLED or (
+                self._phase is Phase.ENABLING and d.state is State.SWITCHED_ON):
+            return Command.ENABLE_OPERATION.value
+        return Command.QUICK_STOP.value
+
+    def _produce_heartbeat(self, now: float) -> None:
+        """The bridge's heartbeat (NMT OPERATIONAL) every protection.heartbeat_period."""
+        if self._phase is Phase.IDLE and not self._tripped:
+            return           # never brought up: nothing to protect yet
+        if self._next_heartbeat is None or now >= self._next_heartbeat - self._eps:
+            self._send(HEARTBEAT_BASE + self.protection.node_id,
+                       pack_heartbeat(NmtState.OPERATIONAL), now)
+            base = now if self._next_heartbeat is None else self._next_heartbeat
+            self._next_heartbeat = max(base + self.protection.heartbeat_period, now)
 
     # -- bus I/O --------------------------------------------------------------------
     def _send(self, cob: int, data: bytes, now: float) -> bool:
@@ -585,10 +854,6 @@ class BridgeCore:
             self._trip(BUS, f'send of 0x{cob:03X} failed: {error!s}', now, key='send')
             return False
         return True
-
-    def _exchange(self, now: float, controlwords: Sequence[int], torque: np.ndarray) -> None:
-        """RPDO1 to every drive, SYNC, then the TPDOs of this SYNC."""
-        self._receive(now, self._send_pdos(now, controlwords, torque))
 
     def _send_pdos(self, now: float, controlwords: Sequence[int], torque: np.ndarray) -> bool:
         """RPDO1 to every drive, then SYNC; False if a send failed (the rest is skipped)."""
@@ -608,10 +873,10 @@ class BridgeCore:
         for d in self._drives:
             d.got1 = d.got2 = False
             d.expected = expect_pdos and d.nmt is NmtState.OPERATIONAL
-        deadline = time.monotonic() + self._rx_timeout
+        deadline = self._rx_clock() + self._rx_timeout
         for _ in range(self._max_rx):
             pending = any(d.expected and not (d.got1 and d.got2) for d in self._drives)
-            timeout = max(0.0, deadline - time.monotonic()) if pending else 0.0
+            timeout = max(0.0, deadline - self._rx_clock()) if pending else 0.0
             try:
                 msg = self._bus.recv(timeout)
             except can.CanError as error:
@@ -668,6 +933,8 @@ class BridgeCore:
 
     def _on_sdo(self, d: _Drive, data: bytes, now: float) -> None:
         d.sdo = unpack_sdo_response(data)
+        if d.asked and d.jobs:
+            self._on_sdo_reply(d, now)
 
     # -- watchdogs ------------------------------------------------------------------
     def _command_age(self, now: float) -> float:
@@ -716,7 +983,11 @@ class BridgeCore:
                 name = d.state.name if d.state is not None else 'FAULT'
                 self._drive_fault(d, 'fault', f'in {name} (statusword 0x{d.statusword:04X}, '
                                   f'fault bit set)', now)
-            elif d.got1 and self.operational and d.state is not State.OPERATION_ENABLED:
+            elif d.got1 and d.state is State.OPERATION_ENABLED:
+                d.reached = True
+            elif d.got1 and self.operational and not (
+                    self._phase is Phase.ENABLING and not d.reached
+                    and d.state is State.SWITCHED_ON):
                 name = d.state.name if d.state is not None else 'UNKNOWN'
                 self._drive_fault(d, 'state', f'left OPERATION_ENABLED: {name} (statusword '
                                   f'0x{d.statusword:04X})', now)
@@ -766,3 +1037,91 @@ class BridgeCore:
         if key is None or (key, d.index) not in self._active:
             d.fault = text
         self._trip(d.cfg.name, text, now, key=None if key is None else (key, d.index))
+
+
+def _hex(value: int, size: int) -> str:
+    return f'0x{value:0{2 * size}X}' if size == 4 else str(value)
+
+
+def _equals(expected: int, size: int, signed: bool, what: str) -> Callable[[Sdo], str]:
+    """A check that the read value is ``expected``: '<what> is X, expected Y'."""
+    def check(reply: Sdo) -> str:
+        value = reply.value(signed=signed)
+        return '' if value == expected else \
+            f'{what} is {_hex(value, size)}, expected {_hex(expected, size)}'
+    return check
+
+
+def _sync_type(comm: int, name: str, rx: bool) -> Callable[[Sdo], str]:
+    """RPDO: synchronous (0..240, applied at the next SYNC); TPDO: 1 (every SYNC)."""
+    def check(reply: Sdo) -> str:
+        value = reply.value()
+        good = value <= codec.SYNCHRONOUS_MAX if rx else value == 1
+        want = '0..240 (synchronous)' if rx else '1 (every SYNC)'
+        return '' if good else (f'0x{comm:04X}:02 {name} transmission type is {value}, '
+                                f'expected {want}')
+    return check
+
+
+def bring_up_all(cores: Sequence[BridgeCore], timeout: float, clear_faults: bool,
+                 clock: Callable[[], float], sleep: Callable[[float], None],
+                 what: str = 'bring-up') -> None:
+    """Bring every bus to READY in ONE cycle loop, or raise BringUpError (blocking).
+
+    Every period each bus gets its heartbeat, RPDOs and SYNC (all buses sent before any
+    is received), from the first period on, so no drive waits without SYNC while another
+    bus comes up. If one bus fails, every bus is stopped (quick stop in one more cycle)
+    and none is enabled.
+    """
+    now = clock()
+    for core in cores:
+        core.begin(what, now, timeout, clear_faults)
+    while True:
+        _cycle_all(cores, now)
+        failed = [c for c in cores if c.tripped]
+        if failed:
+            message = '; '.join(c.failure_reason() for c in failed)
+            for core in cores:
+                if not core.tripped:
+                    core.fail(f'{what} failed on another bus: {message}', now)
+            _cycle_all(cores, now)       # the quick stop
+            raise BringUpError(message)
+        if all(c.ready for c in cores):
+            return
+        sleep(cores[0].period)
+        now = clock()
+
+
+def enable_all(cores: Sequence[BridgeCore], torques: Sequence, now: float,
+               sleep: Callable[[float], None] | None = None) -> None:
+    """Enable every bus in the same cycle with its torques (the controller's first command).
+
+    With ``sleep`` (blocking) the cycles run until every drive reports OPERATION_ENABLED,
+    BringUpError if not before the bring-up deadline; without, the caller's cycles do it.
+    """
+    if not all(c.ready for c in cores):
+        raise ValueError('enable needs every bus ready: ' + '; '.join(
+            f'{c.phase.value} {c.fault}' for c in cores if not c.ready))
+    for core, torque in zip(cores, torques):
+        core.enable(torque, now)
+    if sleep is None:
+        return
+    clock = cores[0]._clock
+    while True:
+        sleep(cores[0].period)
+        now = clock()
+        _cycle_all(cores, now)
+        if any(c.tripped for c in cores):
+            message = '; '.join(c.failure_reason() for c in cores if c.tripped)
+            for core in cores:
+                if not core.tripped:
+                    core.fail(f'enable failed on another bus: {message}', now)
+            raise BringUpError(message)
+        if all(c.phase is Phase.ENABLED for c in cores):
+            return
+
+
+def _cycle_all(cores: Sequence[BridgeCore], now: float) -> list[CycleResult]:
+    for core in cores:
+        core.send_cycle(now)
+    return [core.receive_cycle(now) for core in cores]
