@@ -25,8 +25,22 @@ can_bridge:
     heartbeat_timeout: 0.03        # heartbeat consumer time per drive [s] (drives produce every 10 ms)
     command_timeout_periods: 5     # torque command older than this: torque 0; twice as old: quick stop
     feedback_timeout_periods: 3    # cycles without a drive's TPDOs before a trip
-    rx_timeout: 0.0005             # longest wait for a cycle's TPDOs [s]
-    bring_up_timeout: 2.0          # NMT start + SDO + walk to OPERATION_ENABLED [s]
+    rx_timeout: 0.0                # longest wait for a cycle's TPDOs [s]; 0 = derived: the
+                                   # worst-case wire time of the busiest bus (990 us here)
+    drive_latency: 0.00002         # SYNC -> a drive's first TPDO [s] (check the drive's manual)
+    bring_up_timeout: 2.0          # SDO + NMT start + walk to SWITCHED_ON + enable [s]
+    # Drive-side protection, written into every drive at bring-up and read back:
+    heartbeat_node_id: 127         # the bridge's heartbeat: COB-ID 0x77F
+    producer_heartbeat_period: 0.005   # [s]
+    drive_consumer_time: 0.02      # 0x1016:01 = 127 << 16 | 20 ms: the drive's consumer time
+    drive_rpdo_timeout: 0.01       # 0x1400:05 = 10 ms: RPDO1 deadline (0 = not written)
+    abort_connection_option: 3     # 0x6007 = 3: quick stop when either watchdog fires
+    # Drive settings read and checked at bring-up (a mismatch refuses it):
+    quick_stop_option: 2           # 0x605A must be this (1..4: ends in SWITCH_ON_DISABLED)
+    check_drive_settings: true     # 0x6076, 0x6072, 0x605A, 0x1017, PDO records
+    configure_pdos: false          # true: write the PDO records first (CiA 301 procedure)
+    error_frame_limit: 10          # error frames per window before a trip (passive/bus off: at once)
+    error_frame_window: 1.0        # [s]
     diagnostics_period: 1.0        # per-drive status on /diagnostics [s]
     joints: [axis1, axis2, axis3, axis4, axis5, axis6]
     axis1: {node_id: 1, counts_per_rev: 1048576, rated_torque: 25.0, direction: 1, torque_limit: 75.0}

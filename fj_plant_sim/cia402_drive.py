@@ -48,6 +48,7 @@ itself), :meth:`set_factory` (a drive whose settings differ), :meth:`stop_heartb
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -285,9 +286,12 @@ class SimulatedDriveBus:
                 self.send_errors += 1
                 time.sleep(poll_timeout)
 
-    def lockstep(self, bus: can.BusABC) -> 'LockstepBus':
-        """Wrap the bridge's ``bus`` so that each receive on it polls these drives first."""
-        return LockstepBus(bus, self)
+    def lockstep(self, bus: can.BusABC, bitrate: float | None = None,
+                 latency: float = 0.0) -> 'LockstepBus':
+        """Wrap the bridge's ``bus`` so that each receive on it polls these drives first;
+        with ``bitrate`` [bit/s] through a :class:`WireModel` (drive ``latency`` [s])."""
+        wire = None if bitrate is None else WireModel(bitrate, latency, self._clock)
+        return LockstepBus(bus, self, wire)
 
     # -- fault injection ------------------------------------------------------------
     def drive(self, key: str | int) -> SimulatedDrive:
@@ -654,25 +658,109 @@ class SimulatedDriveBus:
                 self._send(msg)
 
 
+class WireModel:
+    """Timing of one CAN bus for :class:`LockstepBus`, on a model time [s].
+
+    Every frame occupies ``codec.stuffed_frame_bits`` (its exact bits, stuffing
+    included) at ``bitrate``; frames queue behind each other (the bus is one wire). The
+    bridge's frames go on the wire in the order sent, from its current model time; the
+    frames the drives send after handling them become ready ``latency`` s after the end
+    of the last bridge frame and go in arbitration order (lowest COB-ID first). The
+    model time starts each cycle at ``clock()`` (the shared bridge clock) and advances
+    with the bridge's receive waits: a frame reaches the bridge only once its last bit
+    is on the wire. :meth:`time` is the clock for the bridge's ``rx_timeout``.
+
+    ``tpdo_done``: per SYNC, when the last TPDO of that SYNC was received, in s after the
+    cycle started (the first RPDO1 was queued).
+    """
+
+    def __init__(self, bitrate: float, latency: float, clock: Callable[[], float]) -> None:
+        if not bitrate > 0 or latency < 0:
+            raise ValueError('bitrate must be positive and latency >= 0')
+        self.bitrate, self.latency, self._clock = float(bitrate), float(latency), clock
+        self.t = 0.0                 # model time
+        self.free = 0.0              # the wire is idle from here
+        self.bridge_end = 0.0        # end of the bridge's last frame
+        self.cycle_start = 0.0
+        self.arrivals: deque[tuple[float, can.Message]] = deque()
+        self.tpdo_done: list[float] = []
+        self.busy = 0.0              # total wire time [s]
+
+    def time(self) -> float:
+        """Model time now [s] (never behind the shared clock)."""
+        self.t = max(self.t, self._clock())
+        return self.t
+
+    def _occupy(self, ready: float, msg: can.Message) -> float:
+        start = max(self.free, ready)
+        self.free = start + codec.stuffed_frame_bits(msg.arbitration_id, bytes(msg.data)) \
+            / self.bitrate
+        self.busy += self.free - start
+        return self.free
+
+    def bridge_sent(self, msg: can.Message) -> None:
+        """A frame of the bridge goes on the wire now (behind what is on it)."""
+        now = self.time()
+        if msg.arbitration_id == codec.SYNC_COB_ID:
+            self.tpdo_done.append(math.nan)
+        elif self.cycle_start < self._clock():
+            self.cycle_start = self._clock()
+        self.bridge_end = self._occupy(now, msg)
+
+    def drives_sent(self, frames: list[can.Message]) -> None:
+        """Frames of the drives, ready ``latency`` after the bridge's last frame."""
+        ready = max(self.time(), self.bridge_end) + self.latency
+        for msg in sorted(frames, key=lambda m: m.arbitration_id):
+            end = self._occupy(ready, msg)
+            self.arrivals.append((end, msg))
+            if codec.split_cob_id(msg.arbitration_id)[0] in (codec.TPDO1_BASE, codec.TPDO2_BASE) \
+                    and self.tpdo_done:
+                done = end - self.cycle_start
+                last = self.tpdo_done[-1]
+                self.tpdo_done[-1] = done if math.isnan(last) else max(last, done)
+
+    def take(self, timeout: float) -> can.Message | None:
+        """The next frame that is on the wire within ``timeout`` s, advancing the time."""
+        now = self.time()
+        if self.arrivals and self.arrivals[0][0] <= now + timeout + 1e-12:
+            end, msg = self.arrivals.popleft()
+            self.t = max(now, end)
+            return msg
+        self.t = now + max(timeout or 0.0, 0.0)
+        return None
+
+
 class LockstepBus(can.BusABC):
     """The bridge's bus, but every receive first polls the simulated drives.
 
     With a python-can ``virtual`` bus this makes one thread deterministic: the bridge
     sends RPDOs and SYNC, its next ``recv`` lets the drives handle them and emit their
-    TPDOs, which are then already queued for the bridge. The inner bus is not shut
-    down by this wrapper.
+    TPDOs, which are then already queued for the bridge. With a :class:`WireModel` they
+    arrive only when the modelled wire has carried them. The inner bus is not shut down
+    by this wrapper.
     """
 
-    def __init__(self, bus: can.BusABC, drives: SimulatedDriveBus) -> None:
+    def __init__(self, bus: can.BusABC, drives: SimulatedDriveBus,
+                 wire: WireModel | None = None) -> None:
         self._inner = bus
         self._drives = drives
+        self.wire = wire
         super().__init__(channel=getattr(bus, 'channel_info', 'lockstep'))
         self.channel_info = f'lockstep over {getattr(bus, "channel_info", bus)}'
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send on the inner bus."""
         self._inner.send(msg, timeout)
+        if self.wire is not None:
+            self.wire.bridge_sent(msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._drives.poll(0.0)
-        return self._inner.recv(timeout), False
+        if self.wire is None:
+            return self._inner.recv(timeout), False
+        frames = []
+        while (msg := self._inner.recv(0.0)) is not None:
+            frames.append(msg)
+        if frames:
+            self.wire.drives_sent(frames)
+        return self.wire.take(timeout or 0.0), False

@@ -546,7 +546,7 @@ class BridgeCore:
         return self.receive_cycle(now)
 
     def send_cycle(self, now: float) -> None:
-        """First half of :meth:`cycle`: watchdogs, heartbeat, then the RPDOs and the SYNC.
+        """First half of :meth:`cycle`: watchdogs, then the RPDOs and the SYNC.
 
         A bridge with several buses sends on all of them before receiving on any, so
         every bus gets its SYNC at (nearly) the same instant. Frames that came in since
@@ -559,7 +559,6 @@ class BridgeCore:
         """
         self._receive(now, False)
         self._watch_time(now)
-        self._produce_heartbeat(now)
         zero = np.zeros_like(self._commanded)
         if self._tripped or self._phase is Phase.IDLE:
             controlwords, torque = [Command.QUICK_STOP.value] * len(self._drives), zero
@@ -575,12 +574,13 @@ class BridgeCore:
         self._sent = self._send_pdos(now, controlwords, torque)
 
     def receive_cycle(self, now: float) -> CycleResult:
-        """Second half of :meth:`cycle`: the TPDOs of this SYNC, statusword checks, and the
-        next step of a bring-up."""
+        """Second half of :meth:`cycle`: the TPDOs of this SYNC, statusword checks, the
+        next step of a bring-up, and the bridge's heartbeat when it is due."""
         self._receive(now, self._sent)
         self._sent = False
         self._watch_drives(now)
         self._advance(now)
+        self._produce_heartbeat(now)     # after the TPDOs: not in their receive window
         return CycleResult(
             position=counts_to_rad(self._position_counts, self._cpr, self._direction),
             velocity=counts_to_rad(self._velocity_counts, self._cpr, self._direction),

@@ -509,3 +509,24 @@ def cycle_bus_load(n_drives: int, period: float, bitrate: float,
     per_drive = frame_bits(4, worst_case) + frame_bits(6, worst_case) + frame_bits(4, worst_case)
     bits = frame_bits(0, worst_case) + n_drives * per_drive
     return bits / (bitrate * period)
+
+
+def cycle_wire_time(n_drives: int, bitrate: float, latency: float = 0.0,
+                    worst_case: bool = True) -> float:
+    """Time [s] from the bridge queuing its cycle (n RPDO1 + SYNC) until the last TPDO of
+    that SYNC is received, when nothing else is on the bus: the n RPDO1 and the SYNC on
+    the wire, the drives' ``latency`` after the SYNC, then n TPDO1 + n TPDO2 back to back.
+    ``worst_case``: every frame with the maximum stuff bits (an upper bound); else none.
+    """
+    out = n_drives * frame_bits(4, worst_case) + frame_bits(0, worst_case)
+    back = n_drives * (frame_bits(6, worst_case) + frame_bits(4, worst_case))
+    return (out + back) / bitrate + latency
+
+
+def drives_that_fit(period: float, bitrate: float, latency: float = 0.0,
+                    worst_case: bool = True) -> int:
+    """The most drives whose :func:`cycle_wire_time` fits in ``period``."""
+    n = 0
+    while cycle_wire_time(n + 1, bitrate, latency, worst_case) <= period:
+        n += 1
+    return n

@@ -12,8 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
-from fj_control.can.bridge_core import JointConfig, joints_from_parameters, validate_joints
-from fj_control.can.codec import cycle_bus_load
+from fj_control.can.bridge_core import (DriveProtection, JointConfig, joints_from_parameters,
+                                        validate_joints, validate_protection)
+from fj_control.can.codec import cycle_bus_load, cycle_wire_time
 
 SYNC_MODES = ('timer', 'lockstep')
 VIRTUAL = 'virtual'       # python-can's in-process bus: no bitrate, no bus-load limit
@@ -35,6 +36,40 @@ class BridgeSettings:
     sync_mode: str
     joints: tuple[JointConfig, ...]
     joint_channels: tuple[str, ...]    # bus of each joint, in joint order
+    drive_latency: float = 2e-5        # a drive's TPDOs start this long after the SYNC [s]
+    heartbeat_node_id: int = 127
+    producer_heartbeat_period: float = 0.005
+    drive_consumer_time: float = 0.02
+    drive_rpdo_timeout: float = 0.01
+    abort_connection_option: int = 3
+    quick_stop_option: int = 2
+    check_drive_settings: bool = True
+    configure_pdos: bool = False
+    error_frame_limit: int = 10
+    error_frame_window: float = 1.0
+
+    @property
+    def protection(self) -> DriveProtection:
+        """What the bridge writes into and checks in every drive."""
+        return DriveProtection(
+            node_id=self.heartbeat_node_id, heartbeat_period=self.producer_heartbeat_period,
+            consumer_time=self.drive_consumer_time, rpdo_timeout=self.drive_rpdo_timeout,
+            abort_connection=self.abort_connection_option,
+            quick_stop_option=self.quick_stop_option,
+            check_settings=self.check_drive_settings, configure_pdos=self.configure_pdos)
+
+    def wire_time(self, channel: str, worst_case: bool = True) -> float:
+        """:func:`codec.cycle_wire_time` of ``channel``'s drives at the bitrate [s]."""
+        return cycle_wire_time(len(self.bus_joints(channel)), self.bitrate,
+                               self.drive_latency, worst_case)
+
+    def receive_timeout(self) -> float:
+        """``rx_timeout``, or when it is 0 the worst-case wire time of the busiest bus
+        (every frame maximally stuffed, plus the drive latency): the TPDOs cannot come
+        later on an otherwise idle bus."""
+        if self.rx_timeout > 0.0:
+            return self.rx_timeout
+        return max(self.wire_time(c) for c in self.channels)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -62,6 +97,11 @@ _SCALARS = {'interface': str, 'channel': str, 'bitrate': int, 'period': float,
             'heartbeat_timeout': float, 'command_timeout_periods': int,
             'feedback_timeout_periods': int, 'rx_timeout': float, 'bring_up_timeout': float,
             'sync_mode': str}
+_OPTIONAL = {'drive_latency': float, 'heartbeat_node_id': int,
+             'producer_heartbeat_period': float, 'drive_consumer_time': float,
+             'drive_rpdo_timeout': float, 'abort_connection_option': int,
+             'quick_stop_option': int, 'check_drive_settings': bool, 'configure_pdos': bool,
+             'error_frame_limit': int, 'error_frame_window': float}
 
 
 def bridge_settings(params: Mapping) -> BridgeSettings:
@@ -71,6 +111,9 @@ def bridge_settings(params: Mapping) -> BridgeSettings:
         if key not in params:
             raise ValueError(f"parameter '{key}' is missing")
         values[key] = kind(params[key])
+    for key, kind in _OPTIONAL.items():
+        if key in params and params[key] is not None:
+            values[key] = kind(params[key])
     joints = joints_from_parameters(params)
     channels = []
     for j in joints:
@@ -94,24 +137,51 @@ def validate_bridge_settings(s: BridgeSettings) -> str:
         return "parameter 'channel' must name a CAN channel"
     if s.sync_mode not in SYNC_MODES:
         return f"parameter 'sync_mode' must be one of {list(SYNC_MODES)}, got {s.sync_mode!r}"
-    for key in ('period', 'heartbeat_timeout', 'rx_timeout', 'bring_up_timeout'):
+    for key in ('period', 'heartbeat_timeout', 'bring_up_timeout'):
         value = getattr(s, key)
         if not math.isfinite(value) or value <= 0.0:
             return f"parameter '{key}' must be positive, got {value!r}"
+    if not math.isfinite(s.rx_timeout) or s.rx_timeout < 0.0:
+        return f"parameter 'rx_timeout' must be 0 (derived) or positive, got {s.rx_timeout!r}"
+    if not math.isfinite(s.drive_latency) or s.drive_latency < 0.0:
+        return f"parameter 'drive_latency' must be >= 0, got {s.drive_latency!r}"
+    if s.bitrate <= 0:
+        return f"parameter 'bitrate' must be positive, got {s.bitrate}"
+    error = validate_protection(s.protection)
+    if error:
+        return f'drive protection: {error}'
+    if s.heartbeat_node_id in {j.node_id for j in s.joints}:
+        return f"parameter 'heartbeat_node_id' ({s.heartbeat_node_id}) is a drive's node id"
+    if s.drive_consumer_time < 2 * s.period:
+        return (f"parameter 'drive_consumer_time' ({s.drive_consumer_time:g} s) must be at "
+                f"least two periods")
     if s.command_timeout_periods < 1:
         return "parameter 'command_timeout_periods' must be at least 1"
     if s.feedback_timeout_periods < 0:
         return "parameter 'feedback_timeout_periods' must be at least 0"
-    if s.rx_timeout >= s.period:
-        return (f"parameter 'rx_timeout' ({s.rx_timeout:g} s) must be shorter than the "
+    if s.receive_timeout() >= s.period:
+        return (f"parameter 'rx_timeout' ({s.receive_timeout():g} s"
+                f"{'' if s.rx_timeout else ', derived'}) must be shorter than the "
                 f"period ({s.period:g} s)")
     for channel in s.channels:
         error = validate_joints([s.joints[i] for i in s.bus_joints(channel)])
         if error:
             return f'bus {channel}: {error}'
         if s.interface != VIRTUAL:
-            if s.bitrate <= 0:
-                return f"parameter 'bitrate' must be positive, got {s.bitrate}"
+            n = len(s.bus_joints(channel))
+            worst = s.wire_time(channel)
+            if worst >= s.period:
+                return (f'bus {channel}: {n} drives at {s.bitrate / 1e6:g} Mbit/s need up to '
+                        f'{worst * 1e6:.0f} us per cycle (RPDO1s + SYNC, {s.drive_latency * 1e6:g}'
+                        f' us drive latency, TPDO1s + TPDO2s, worst-case bit stuffing): that '
+                        f'does not fit the {s.period * 1e6:g} us period; give some joints '
+                        f"another 'channel' or a longer period")
+            least = s.wire_time(channel, worst_case=False)
+            if s.rx_timeout and s.rx_timeout < least:
+                return (f"bus {channel}: parameter 'rx_timeout' ({s.rx_timeout * 1e6:g} us) "
+                        f'is shorter than the {least * 1e6:.0f} us the {n} drives\' TPDOs '
+                        f'need on the wire at best (no stuffing): no cycle could complete; '
+                        f'use 0 (derived: {worst * 1e6:.0f} us)')
             nominal, _ = s.bus_load(channel)
             if nominal > 1.0:
                 return (f'bus {channel}: {len(s.bus_joints(channel))} drives at '

@@ -33,6 +33,7 @@ status of each drive and of the node every ``diagnostics_period``.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Callable, Mapping
@@ -48,7 +49,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from fj_control.can.bridge_core import BUS, BRIDGE, BridgeCore, BringUpError, Diagnostic, Level
+from fj_control.can.bridge_core import (BUS, BRIDGE, BridgeCore, BringUpError, Diagnostic,
+                                        Level, bring_up_all, enable_all)
 from fj_control.can.settings import SYNC_MODES, VIRTUAL, BridgeSettings, ManualClock, \
     bridge_settings
 from fj_control.nodes import (default_robot_file, descriptor, steady_seconds,
@@ -74,11 +76,33 @@ _SCALARS = {   # name: (type, description, read_only, low, high)
                                 'twice as old: quick stop', True, 1, 100_000),
     'feedback_timeout_periods': (int, 'cycles without a drive\'s TPDOs before a trip', True,
                                  0, 100_000),
-    'rx_timeout': (float, 'longest wait for a cycle\'s TPDOs [s]', True, 1e-5, 1.0),
+    'rx_timeout': (float, 'longest wait for a cycle\'s TPDOs [s]; 0 = derived from the frame '
+                   'schedule (worst-case stuffing + drive_latency)', True, 0.0, 1.0),
     'bring_up_timeout': (float, 'bring-up and reset: NMT start + SDO + walk to '
                          'OPERATION_ENABLED [s]', False, 0.01, 600.0),
     'sync_mode': (str, 'timer (real drives, a cycle per period) or lockstep (simulated drives, '
                   'a cycle per torque, publishes /clock)', True, None, None),
+}
+_OPTIONAL = {   # name: (type, description, low, high); defaults: BridgeSettings
+    'drive_latency': (float, 'time from SYNC to a drive\'s first TPDO [s] (wire schedule)',
+                      0.0, 0.01),
+    'heartbeat_node_id': (int, 'node id of the bridge\'s own heartbeat (COB-ID 0x700 + id)',
+                          1, 127),
+    'producer_heartbeat_period': (float, 'the bridge\'s heartbeat period [s]', 1e-3, 10.0),
+    'drive_consumer_time': (float, 'written to each drive\'s 0x1016:01: quick stop when the '
+                            'bridge\'s heartbeat is older [s]', 1e-3, 65.0),
+    'drive_rpdo_timeout': (float, 'written to each drive\'s 0x1400:05 (RPDO1 deadline) [s]; '
+                           '0 = not written', 0.0, 65.0),
+    'abort_connection_option': (int, 'written to 0x6007: 1 fault, 2 disable voltage, 3 quick '
+                                'stop', 1, 3),
+    'quick_stop_option': (int, 'expected 0x605A (1..4: quick stop ends in SWITCH_ON_DISABLED)',
+                          1, 4),
+    'check_drive_settings': (bool, 'read and check 0x6076, 0x6072, 0x605A, 0x1017 and the PDO '
+                             'records at bring-up', None, None),
+    'configure_pdos': (bool, 'write the PDO records (CiA 301 procedure) before checking them',
+                       None, None),
+    'error_frame_limit': (int, 'error frames per error_frame_window before a trip', 0, 100_000),
+    'error_frame_window': (float, 'window of error_frame_limit [s]', 1e-3, 3600.0),
 }
 _JOINT = {   # name: (type, description, low, high)
     'node_id': (int, 'CANopen node id', 1, 127),
@@ -90,7 +114,7 @@ _JOINT = {   # name: (type, description, low, high)
     'channel': (str, 'CAN channel of this drive ("" = the node\'s channel)', None, None),
 }
 _TYPES = {str: Parameter.Type.STRING, int: Parameter.Type.INTEGER,
-          float: Parameter.Type.DOUBLE}
+          float: Parameter.Type.DOUBLE, bool: Parameter.Type.BOOL}
 
 
 def config_defaults(node_name: str) -> dict:
@@ -165,7 +189,8 @@ class CanBridgeNode(Node):
                                              velocity=self._velocity)
         self.period_ns = round(s.period * NS_PER_S)
         self.counters = dict(cycles=0, ticks=0, torques=0, rejected_torques=0, stale_torques=0,
-                             cycle_errors=0, late_cycles=0, resends=0)
+                             old_torques=0, cycle_errors=0, late_cycles=0, resends=0)
+        self.valid_from_ns = 0      # timer mode: torques stamped before this are not applied
         self.started = False        # bring-up attempted
         self.bus_error = ''         # why a bus could not be opened
         self.last_rejection = ''
@@ -208,6 +233,12 @@ class CanBridgeNode(Node):
                 name, kind(defaults[name]) if name in defaults else _TYPES[kind], descriptor(
                     text + extra, read_only=read_only, low=low, high=high,
                     integer=kind is int)).value
+        dataclass_defaults = {f.name: f.default for f in dataclasses.fields(BridgeSettings)}
+        for name, (kind, text, low, high) in _OPTIONAL.items():
+            default = kind(defaults[name]) if name in defaults else dataclass_defaults[name]
+            values[name] = self.declare_parameter(name, default, descriptor(
+                text, read_only=True, low=low, high=high,
+                integer=kind is int)).value
         names = self.declare_parameter(
             'joints', defaults.get('joints', Parameter.Type.STRING_ARRAY),
             descriptor('joint names, in message order', read_only=True)).value or []
@@ -250,7 +281,9 @@ class CanBridgeNode(Node):
             b.core = BridgeCore(
                 b.bus, [s.joints[i] for i in b.index], s.period, s.heartbeat_timeout,
                 s.command_timeout_periods, self._bridge_now, sleep=self._bridge_sleep,
-                rx_timeout=s.rx_timeout, feedback_timeout_periods=s.feedback_timeout_periods)
+                rx_timeout=s.receive_timeout(), feedback_timeout_periods=s.feedback_timeout_periods,
+                protection=s.protection, error_frame_limit=s.error_frame_limit,
+                error_frame_window=s.error_frame_window)
             if s.interface != VIRTUAL:
                 nominal, worst = s.bus_load(b.channel)
                 text = (f'bus {b.channel}: {len(b.index)} drives, cyclic load '
@@ -282,57 +315,60 @@ class CanBridgeNode(Node):
         return '; '.join(f'{b.channel}: {b.core.fault}' for b in self._buses
                          if b.core is not None and b.core.fault)
 
+    @property
+    def ready(self) -> bool:
+        """Every drive on every bus SWITCHED_ON: the next fresh torque enables them all."""
+        cores = self.cores
+        return len(cores) == len(self._buses) and all(c.ready for c in cores)
+
     def start(self) -> bool:
-        """Bring the drives up (once; afterwards only ~/reset) and start cycling."""
+        """Bring the drives up to SWITCHED_ON (once; afterwards only ~/reset) and start
+        cycling; the controller's first torque command then enables every drive at once."""
         if self.started:
-            return self.operational
+            return self.ready or self.operational
         self.started = True
-        return self._walk('bring-up', lambda core, t: core.bring_up(t))
+        return self._walk('bring-up', False)
 
     def reset(self) -> tuple[bool, str]:
-        """Torque 0, clear faults, walk every drive back to OPERATION_ENABLED."""
+        """Torque 0, clear faults, walk every drive back to SWITCHED_ON; the first torque
+        stamped after this enables them."""
         self.started = True
-        ok = self._walk('reset', lambda core, t: core.reset(t))
+        ok = self._walk('reset', True)
         if ok:
-            return True, f'{len(self.settings.joints)} drives in OPERATION_ENABLED'
+            return True, (f'{len(self.settings.joints)} drives in SWITCHED_ON: enabled by the '
+                          f'first torque command stamped after the reset')
         return False, self.fault
 
-    def _walk(self, what: str, action: Callable[[BridgeCore, float], None]) -> bool:
+    def _walk(self, what: str, clear_faults: bool) -> bool:
+        """Every bus in one cycle loop to SWITCHED_ON (:func:`bring_up_all`); none is
+        enabled unless all got there."""
         if not self._open_buses():
             return False
-        errors = []
-        for b in self._buses:     # one bus after the other: BridgeCore's walk blocks
-            try:
-                action(b.core, self.get_parameter('bring_up_timeout').value)
-            except BringUpError as exc:
-                errors.append(f'{b.channel}: {exc}')
-            except Exception as exc:  # noqa: BLE001 - a service must not kill the node
-                errors.append(f'{b.channel}: {what} failed: {type(exc).__name__}: {exc}')
-                b.core.stop(errors[-1], self._bridge_now())
-        now = self._bridge_now()
-        for b in self._buses:
-            try:
-                if errors and not b.core.tripped:
-                    b.core.stop(f'{what} failed on another bus', now)
-                # the buses walked first waited for the others: take their heartbeats now
-                # and start the command watchdog from here, with torque 0
-                b.core.poll(now)
-                b.core.set_torque(np.zeros(len(b.index)), now)
-            except Exception as exc:  # noqa: BLE001
-                errors.append(f'{b.channel}: {type(exc).__name__}: {exc}')
-        if errors:
-            self.get_logger().error(f'{what} failed: {"; ".join(errors)}; the drives hold '
-                                    f'quick stop, ~/reset retries')
+        error = ''
+        try:
+            bring_up_all(self.cores, self.get_parameter('bring_up_timeout').value,
+                         clear_faults, self._bridge_now, self._bridge_sleep, what)
+        except BringUpError as exc:
+            error = str(exc)
+        except Exception as exc:  # noqa: BLE001 - a service must not kill the node
+            error = f'{what} failed: {type(exc).__name__}: {exc}'
+            for core in self.cores:
+                if not core.tripped:
+                    core.stop(error, self._bridge_now())
+        self.valid_from_ns = self.get_clock().now().nanoseconds
+        if error:
+            self.get_logger().error(f'{what} failed: {error}; the drives hold quick stop, '
+                                    f'~/reset retries')
         self._flush_diagnostics()
         self._begin_cycling()
-        return not errors
+        return not error
 
     def _begin_cycling(self) -> None:
         if not self.lockstep:
             if self._timer is None:
                 self._timer = self.create_timer(self.settings.period, self._on_timer,
                                                 clock=self._timer_clock)
-        elif self.operational:
+        elif self.operational or self.ready:
             self.tick += 1
             self.tick_ns = self.tick * self.period_ns
             self._lockstep_cycle()
@@ -364,7 +400,7 @@ class CanBridgeNode(Node):
             self._position[b.index] = r.position
             self._velocity[b.index] = r.velocity
         self._flush_diagnostics()
-        return not tripped and all(r.operational for r in results)
+        return not tripped and (all(r.operational for r in results) or self.ready)
 
     def _on_timer(self) -> None:
         steady = steady_seconds(self._steady)
@@ -413,19 +449,41 @@ class CanBridgeNode(Node):
             self.get_logger().warning(f'torque rejected: {reason}', throttle_duration_sec=1.0)
             return
         _, _, effort = joint_state_to_arrays(msg, self._names)
-        if self.lockstep and (not self.awaiting or stamp_to_ns(msg.header.stamp) != self.tick_ns):
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.lockstep and (not self.awaiting or stamp != self.tick_ns):
             self.counters['stale_torques'] += 1
             return
+        if not self.lockstep and not self._fresh(stamp):
+            self.counters['old_torques'] += 1
+            self.get_logger().warning(
+                f'torque stamped {stamp * 1e-9:.6f} s not applied: older than '
+                f'{self.settings.command_timeout_periods} periods or before the last '
+                f'bring-up/reset', throttle_duration_sec=1.0)
+            return
         now = self._bridge_now()
-        for b in self._buses:
-            if b.core is not None:
-                b.core.set_torque(effort[b.index], now)
+        if self.ready:      # the first command after a bring-up: enable every bus with it
+            try:
+                enable_all(self.cores, [effort[b.index] for b in self._buses], now)
+            except ValueError as exc:
+                self.get_logger().error(f'enable failed: {exc}')
+                return
+        else:
+            for b in self._buses:
+                if b.core is not None:
+                    b.core.set_torque(effort[b.index], now)
         self.counters['torques'] += 1
         if self.lockstep:
             self._bridge_sleep(self.settings.period)
             self.tick += 1
             self.tick_ns = self.tick * self.period_ns
             self._lockstep_cycle()
+
+    def _fresh(self, stamp_ns: int) -> bool:
+        """Timer mode: a torque stamped at or after the last bring-up/reset and at most
+        ``command_timeout_periods`` periods old on the node's clock."""
+        age = self.get_clock().now().nanoseconds - stamp_ns
+        return stamp_ns >= self.valid_from_ns and \
+            age <= self.settings.command_timeout_periods * self.period_ns
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         ok, message = self.reset()
