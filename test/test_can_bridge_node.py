@@ -184,12 +184,21 @@ class Rig:
     def applied(self) -> np.ndarray:
         return np.concatenate([sim.applied_torque for sim in self.sims.values()])
 
-    def send_torque(self, torque, stamp_ns=0, names=None):
+    def send_torque(self, torque, stamp_ns=None, names=None):
+        """Publish a torque stamped ``stamp_ns`` (default: the current /clock)."""
         before = dict(self.node.counters)
+        stamp_ns = self.ros_ns if stamp_ns is None else stamp_ns
         self.probe.torque.publish(make_joint_state(names or self.names, stamp_ns,
                                                    effort=torque))
         self.ros.spin_until(lambda: any(self.node.counters[k] > before[k] for k in (
-            'torques', 'rejected_torques', 'stale_torques')), 'the torque')
+            'torques', 'rejected_torques', 'stale_torques', 'old_torques')), 'the torque')
+
+    def enable(self, torque=None):
+        """The controller's first command after a bring-up: it enables every drive in the
+        cycle that follows (timer mode)."""
+        assert self.node.ready and self.states() == {S.SWITCHED_ON}
+        self.cycle(1, torque if torque is not None else [0.0] * len(self.joints))
+        assert self.node.operational, self.node.fault
 
     def cycle(self, count=1, torque=None):
         """``count`` bridge cycles (timer mode), each after a fresh torque if given."""
@@ -241,6 +250,7 @@ class Rig:
     def assert_recovers(self, torque):
         response = self.reset()
         assert response.success, response.message
+        self.enable()
         assert self.node.operational and self.states() == {S.OPERATION_ENABLED}
         published = len(self.probe.encoders)
         self.cycle(2, torque)
@@ -255,6 +265,8 @@ def rig(ros):
         r = Rig(ros, **kwargs)
         if not kwargs.get('autostart') and not kwargs.get('setup'):
             assert r.node.start()
+            if kwargs.get('sync_mode', 'timer') == 'timer':
+                r.enable()
         return r
     return make
 
@@ -271,11 +283,12 @@ def test_one_sync_per_cycle_and_one_encoder_message_for_all_joints(rig):
     r.cycle(4, TORQUE)
     assert r.sim.sync_count == syncs + 4
     np.testing.assert_allclose(r.applied(), TORQUE, atol=1e-3)
-    r.ros.spin_until(lambda: len(r.probe.encoders) >= 4, 'the encoders')
+    r.ros.spin_until(lambda: len(r.probe.encoders) >= 5, 'the encoders')
     msg = r.probe.encoders[-1]
     assert list(msg.name) == r.names and len(msg.position) == len(msg.velocity) == 3
-    assert [stamp_to_ns(m.header.stamp) for m in r.probe.encoders] == [1 * MS, 2 * MS,
-                                                                       3 * MS, 4 * MS]
+    # the enable cycle published 1 ms (drives SWITCHED_ON -> OPERATION_ENABLED)
+    assert [stamp_to_ns(m.header.stamp) for m in r.probe.encoders] == [k * MS
+                                                                       for k in range(1, 6)]
     # motor angle [rad] sampled at the SYNC, in the joints' sense: torque 1 N m -> positive
     assert np.all(np.sign(msg.position) == np.sign(TORQUE))
     assert np.all(np.sign(msg.velocity) == np.sign(TORQUE))
@@ -387,7 +400,7 @@ def test_drive_that_will_not_enable(rig):
     assert r.node.fault.startswith('can0: axis2 (node 2) stuck in SWITCH_ON_DISABLED after 0.2')
     assert r.errors('axis2')[0].startswith('bring-up failed: axis2 (node 2) stuck in '
                                            'SWITCH_ON_DISABLED')
-    assert r.sim.drive('axis1').state is S.QUICK_STOP_ACTIVE  # it had reached OE
+    assert r.sim.drive('axis1').state is S.SWITCH_ON_DISABLED  # never enabled, now stopped
     r.assert_stopped()
     response = r.reset()
     assert not response.success and 'axis2 (node 2) stuck in SWITCH_ON_DISABLED' in \
@@ -409,7 +422,7 @@ def test_a_fault_on_one_bus_stops_both(rig):
     r.sims['can1'].send_emcy('axis3', 0x4210)                 # device temperature
     r.cycles_until_tripped(2, TORQUE)
     r.assert_stopped()
-    assert r.sims['can0'].drive('axis1').state is S.QUICK_STOP_ACTIVE
+    assert r.sims['can0'].drive('axis1').state is S.SWITCH_ON_DISABLED   # 0x605A = 2
     assert any('fault on bus can1' in m for m in r.errors('can0'))
     r.assert_recovers(TORQUE)
 
@@ -455,7 +468,8 @@ def test_config_splits_six_drives_over_two_buses_that_fit():
     one_bus = dict(params['can_bridge']['ros__parameters'])
     for name in ('axis4', 'axis5', 'axis6'):
         one_bus[name] = {k: v for k, v in one_bus[name].items() if k != 'channel'}
-    with pytest.raises(ValueError, match=r'bus can0: 6 drives at 1000 Hz need 156.5 % of 1 '):
+    with pytest.raises(ValueError, match=r'bus can0: 6 drives at 1 Mbit/s need up to 1905 us '
+                                         r'per cycle .* does not fit the 1000 us period'):
         bridge_settings(one_bus)
     bridge_settings(dict(one_bus, interface='virtual'))       # no bitrate limit in process
 

@@ -66,9 +66,11 @@ class BridgeSettings:
     def receive_timeout(self) -> float:
         """``rx_timeout``, or when it is 0 the worst-case wire time of the busiest bus
         (every frame maximally stuffed, plus the drive latency): the TPDOs cannot come
-        later on an otherwise idle bus."""
+        later on an otherwise idle bus. On the 'virtual' interface: half a period."""
         if self.rx_timeout > 0.0:
             return self.rx_timeout
+        if self.interface == VIRTUAL:     # in process: no wire, frames come at once
+            return self.period / 2
         return max(self.wire_time(c) for c in self.channels)
 
     @property
@@ -159,10 +161,6 @@ def validate_bridge_settings(s: BridgeSettings) -> str:
         return "parameter 'command_timeout_periods' must be at least 1"
     if s.feedback_timeout_periods < 0:
         return "parameter 'feedback_timeout_periods' must be at least 0"
-    if s.receive_timeout() >= s.period:
-        return (f"parameter 'rx_timeout' ({s.receive_timeout():g} s"
-                f"{'' if s.rx_timeout else ', derived'}) must be shorter than the "
-                f"period ({s.period:g} s)")
     for channel in s.channels:
         error = validate_joints([s.joints[i] for i in s.bus_joints(channel)])
         if error:
@@ -189,6 +187,10 @@ def validate_bridge_settings(s: BridgeSettings) -> str:
                         f'{s.bitrate / 1e6:g} Mbit/s (SYNC + RPDO1 + TPDO1 + TPDO2 per '
                         f'drive): give some joints '
                         f"another 'channel' or a longer period")
+    if s.receive_timeout() >= s.period:
+        return (f"parameter 'rx_timeout' ({s.receive_timeout():g} s"
+                f"{'' if s.rx_timeout else ', derived'}) must be shorter than the "
+                f"period ({s.period:g} s)")
     return ''
 
 
