@@ -37,8 +37,12 @@ EMCY with an error code (not 'reset')     trip
 statusword fault bit / left OPERATION_ENABLED  trip
 no TPDO1+TPDO2 of a drive in a cycle      WARN; > feedback_timeout_periods cycles: trip
 can.CanError on send or receive           trip (CanOperationError: e.g. TX buffer full)
-error frame on the bus                    trip
-statusword warning bit, malformed frame   WARN
+error frame: bus off, error passive       trip
+other error frames                        WARN per kind, counted; > error_frame_limit
+                                          per error_frame_window: trip
+two TPDO1 for one SYNC, heartbeats faster
+than half the drive's 0x1017              trip (two devices answer as one node id)
+statusword warning bit, malformed frame   WARN (malformed frames counted per drive)
 =======================================  ==========================================
 
 Each condition is reported once at its onset as a :class:`Diagnostic`
@@ -247,6 +251,7 @@ class DriveStatus:
     nmt_state: NmtState | None
     fresh: bool               # TPDO1 and TPDO2 received in the last cycle
     fault: str                # this drive's own latched fault, '' if none
+    malformed: int = 0        # frames of this drive that did not decode, ever
 
 
 @dataclass(frozen=True)
@@ -286,6 +291,8 @@ class _Drive:
         self.jobs: deque[_Job] = deque()   # SDO transfers still to do at bring-up
         self.asked = False              # the first job's request is on the bus
         self.reached = False            # reported OPERATION_ENABLED since the enable
+        self.producer_time = 0.0        # its 0x1017 [s], read at bring-up (0: unknown)
+        self.beats: deque[float] = deque()  # times of its recent heartbeats
 
 
 @dataclass(frozen=True)
@@ -505,6 +512,7 @@ class BridgeCore:
                 d.forget()
             d.fault = ''
             d.missed = 0
+            d.beats.clear()
             d.reached = False
             d.asked = False
             d.jobs = deque() if d.configured else deque(self._jobs(d))
@@ -606,7 +614,7 @@ class BridgeCore:
             else:
                 level = Level.OK
             out.append(DriveStatus(d.cfg.name, d.cfg.node_id, level, d.state, d.statusword,
-                                   d.nmt, fresh, d.fault))
+                                   d.nmt, fresh, d.fault, d.malformed))
         return tuple(out)
 
     def drain_diagnostics(self) -> list[Diagnostic]:
@@ -646,6 +654,7 @@ class BridgeCore:
 
             def producer(reply: Sdo) -> str:
                 ms = reply.value()
+                d.producer_time = ms / 1000.0
                 return '' if 0 < ms <= round(most * 1000) else (
                     f'0x1017 producer heartbeat time is {ms} ms, expected 1..'
                     f'{round(most * 1000)} ms (half the bridge\'s heartbeat_timeout '
@@ -888,8 +897,7 @@ class BridgeCore:
 
     def _dispatch(self, msg: can.Message, now: float) -> None:
         if msg.is_error_frame:
-            self._trip(BUS, f'error frame on the bus (class 0x{msg.arbitration_id:X}, '
-                       f'data {bytes(msg.data).hex()})', now, key='error_frame')
+            self._on_error_frame(msg, now)
             return
         if msg.is_extended_id or msg.is_remote_frame:
             return
@@ -901,12 +909,39 @@ class BridgeCore:
             handler(d, bytes(msg.data), now)
         except FrameError as error:
             self.malformed_frames += 1
+            d.malformed += 1
             self._raise(('malformed', d.index), Level.WARN, d.cfg.name,
                         f'{d.cfg.label} malformed frame 0x{msg.arbitration_id:03X} '
                         f'dropped: {error}', now)
 
+    def _on_error_frame(self, msg: can.Message, now: float) -> None:
+        """Bus off and error passive trip; other error frames are counted by kind and trip
+        only above error_frame_limit per error_frame_window."""
+        kind, fatal = codec.classify_error_frame(msg.arbitration_id, bytes(msg.data))
+        self.error_frames += 1
+        self.error_kinds[kind] = self.error_kinds.get(kind, 0) + 1
+        text = (f'error frame on the bus (class 0x{msg.arbitration_id:X}, {kind}, '
+                f'data {bytes(msg.data).hex()})')
+        if fatal:
+            self._trip(BUS, text, now, key='error_frame')
+            return
+        self._error_times.append(now)
+        while self._error_times and self._error_times[0] <= now - self._error_window:
+            self._error_times.popleft()
+        if len(self._error_times) > self._error_limit:
+            self._trip(BUS, f'{len(self._error_times)} error frames within '
+                       f'{self._error_window:g} s (limit {self._error_limit}); last: {text}',
+                       now, key='error_rate')
+        else:
+            self._raise(('error_kind', kind), Level.WARN, BUS, f'{text}: counted '
+                        f'({self.error_kinds[kind]} so far)', now)
+
     def _on_tpdo1(self, d: _Drive, data: bytes, now: float) -> None:
-        d.statusword, self._position_counts[d.index] = unpack_tpdo1(data)
+        statusword, position = unpack_tpdo1(data)
+        if d.got1 and d.expected:
+            self._drive_fault(d, 'duplicate', f'sent two TPDO1 for one SYNC: two devices '
+                              f'answer as node {d.cfg.node_id}', now)
+        d.statusword, self._position_counts[d.index] = statusword, position
         d.got1 = True
 
     def _on_tpdo2(self, d: _Drive, data: bytes, now: float) -> None:
@@ -914,7 +949,21 @@ class BridgeCore:
         d.got2 = True
 
     def _on_heartbeat(self, d: _Drive, data: bytes, now: float) -> None:
-        d.nmt = unpack_heartbeat(data)
+        nmt = unpack_heartbeat(data)
+        if self._enabled and d.producer_time:
+            # one producer sends <= window / 0x1017 + 1 heartbeats per window, two send twice
+            # that; counted over 10 periods of 0x1017 so that frames handled in one batch
+            # (a late cycle) do not look like a second source
+            window = 10 * d.producer_time
+            d.beats.append(now)
+            while d.beats[0] <= now - window:
+                d.beats.popleft()
+            if len(d.beats) > 16:
+                self._drive_fault(d, 'duplicate', f'{len(d.beats)} heartbeats within '
+                                  f'{window * 1e3:.3g} ms, its 0x1017 is '
+                                  f'{d.producer_time * 1e3:.3g} ms: two devices answer as '
+                                  f'node {d.cfg.node_id}', now)
+        d.nmt = nmt
         d.last_heartbeat = now
         if d.nmt is NmtState.BOOT_UP:
             d.configured = False

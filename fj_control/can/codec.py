@@ -457,6 +457,32 @@ def rad_to_counts(angle, counts_per_rev, direction=1) -> np.ndarray:
     return (counts - I32_MIN) % 2 ** 32 + I32_MIN
 
 
+# -- Error frames (SocketCAN, linux/can/error.h) ------------------------------------
+_ERROR_CLASSES = ((0x001, 'TX timeout'), (0x002, 'lost arbitration'),
+                  (0x004, 'controller problem'), (0x008, 'protocol violation'),
+                  (0x010, 'transceiver status'), (0x020, 'no ACK'), (0x040, 'bus off'),
+                  (0x080, 'bus error'), (0x100, 'controller restarted'))
+_CRTL_RX_PASSIVE, _CRTL_TX_PASSIVE = 0x10, 0x20
+_CRTL_WARNING = 0x04 | 0x08
+
+
+def classify_error_frame(error_class: int, data: bytes) -> tuple[str, bool]:
+    """``(kind, fatal)`` of an error frame: ``error_class`` is its CAN ID (the error class
+    bits), data[1] the controller status. Fatal: bus off, or the controller error
+    passive (RX or TX): the node no longer takes part in the bus reliably. Everything
+    else (a bus error, a lost arbitration, an error warning ...) is a single event."""
+    status = data[1] if len(data) > 1 else 0
+    if error_class & 0x040:
+        return 'bus off', True
+    if error_class & 0x004 and status & (_CRTL_RX_PASSIVE | _CRTL_TX_PASSIVE):
+        side = 'RX' if status & _CRTL_RX_PASSIVE else 'TX'
+        return f'error passive ({side})', True
+    if error_class & 0x004 and status & _CRTL_WARNING:
+        return 'error warning', False
+    names = [text for bit, text in _ERROR_CLASSES if error_class & bit]
+    return (' + '.join(names) if names else f'class 0x{error_class:X}'), False
+
+
 # -- Bus load -------------------------------------------------------------------------
 def frame_bits(data_length: int, worst_case: bool = False) -> int:
     """Bits on the wire of a standard (11-bit) CAN 2.0 data frame, interframe space included.

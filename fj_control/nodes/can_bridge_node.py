@@ -545,7 +545,14 @@ class CanBridgeNode(Node):
                     d.level, d.name, d.fault or f'{state}, NMT {nmt}',
                     {'channel': b.channel, 'node_id': d.node_id, 'state': state, 'nmt': nmt,
                      'statusword': f'0x{d.statusword:04X}' if d.statusword is not None else '',
-                     'fresh': d.fresh}, f'{b.channel} node {d.node_id}'))
+                     'fresh': d.fresh, 'malformed_frames': d.malformed},
+                    f'{b.channel} node {d.node_id}'))
+            kinds = ', '.join(f'{k}: {v}' for k, v in sorted(b.core.error_kinds.items()))
+            statuses.append(self._status(
+                Level.ERROR if b.core.tripped else Level.OK, b.channel,
+                f'{b.core.error_frames} error frames' + (f' ({kinds})' if kinds else ''),
+                {'error_frames': b.core.error_frames, 'error_kinds': kinds,
+                 'malformed_frames': b.core.malformed_frames}, b.channel))
         fault = self.fault
         if fault:
             level, message = Level.ERROR, fault
