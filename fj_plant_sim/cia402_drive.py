@@ -662,16 +662,18 @@ class WireModel:
     """Timing of one CAN bus for :class:`LockstepBus`, on a model time [s].
 
     Every frame occupies ``codec.stuffed_frame_bits`` (its exact bits, stuffing
-    included) at ``bitrate``; frames queue behind each other (the bus is one wire). The
-    bridge's frames go on the wire in the order sent, from its current model time; the
-    frames the drives send after handling them become ready ``latency`` s after the end
-    of the last bridge frame and go in arbitration order (lowest COB-ID first). The
-    model time starts each cycle at ``clock()`` (the shared bridge clock) and advances
-    with the bridge's receive waits: a frame reaches the bridge only once its last bit
-    is on the wire. :meth:`time` is the clock for the bridge's ``rx_timeout``.
+    included) at ``bitrate``; the bus is one wire, a frame once started is not
+    interrupted, and frames that are ready together go by arbitration (lowest COB-ID
+    first). The bridge's frames go in the order sent (one TX queue), from its current
+    model time. A drive's answers (TPDOs, SDO responses) are ready ``latency`` s after the
+    end of the bridge's last frame; its time-triggered frames (heartbeats, EMCYs) are
+    ready when produced and take the bus whenever it is idle: a frame of the bridge
+    queued at the same instant wins, but one may slip into the gap before the TPDOs.
+    The model time starts each cycle at ``clock()`` (the shared bridge clock) and
+    advances with the bridge's receive waits; a frame reaches the bridge once its last
+    bit is on the wire. :meth:`time` is the clock for the bridge's ``rx_timeout``.
 
-    ``tpdo_done``: per SYNC, when the last TPDO of that SYNC was received, in s after the
-    cycle started (the first RPDO1 was queued).
+    ``tpdo_done``: per SYNC, when its last TPDO was received, in s after the cycle started.
     """
 
     def __init__(self, bitrate: float, latency: float, clock: Callable[[], float]) -> None:
@@ -682,51 +684,79 @@ class WireModel:
         self.free = 0.0              # the wire is idle from here
         self.bridge_end = 0.0        # end of the bridge's last frame
         self.cycle_start = 0.0
-        self.arrivals: deque[tuple[float, can.Message]] = deque()
+        self.arrivals: list[tuple[float, int, can.Message]] = []   # (end, seq, frame)
+        self.deferred: list[tuple[float, can.Message]] = []        # time-triggered, waiting
         self.tpdo_done: list[float] = []
         self.busy = 0.0              # total wire time [s]
+        self._seq = 0
 
     def time(self) -> float:
         """Model time now [s] (never behind the shared clock)."""
         self.t = max(self.t, self._clock())
         return self.t
 
-    def _occupy(self, ready: float, msg: can.Message) -> float:
-        start = max(self.free, ready)
+    def _occupy(self, start: float, msg: can.Message) -> float:
+        start = max(self.free, start)
         self.free = start + codec.stuffed_frame_bits(msg.arbitration_id, bytes(msg.data)) \
             / self.bitrate
         self.busy += self.free - start
         return self.free
 
+    def _arrive(self, end: float, msg: can.Message) -> None:
+        self._seq += 1
+        self.arrivals.append((end, self._seq, msg))
+        self.arrivals.sort(key=lambda a: (a[0], a[1]))
+        if codec.split_cob_id(msg.arbitration_id)[0] in (codec.TPDO1_BASE, codec.TPDO2_BASE) \
+                and self.tpdo_done:
+            done, last = end - self.cycle_start, self.tpdo_done[-1]
+            self.tpdo_done[-1] = done if math.isnan(last) else max(last, done)
+
+    def _fill_idle(self, until: float) -> None:
+        """Time-triggered drive frames that start on an idle bus before ``until``."""
+        while self.deferred:
+            ready, msg = min(self.deferred, key=lambda f: (max(f[0], self.free),
+                                                          f[1].arbitration_id))
+            start = max(ready, self.free)
+            if start >= until:
+                return
+            self.deferred.remove((ready, msg))
+            self._arrive(self._occupy(start, msg), msg)
+
     def bridge_sent(self, msg: can.Message) -> None:
-        """A frame of the bridge goes on the wire now (behind what is on it)."""
+        """A frame of the bridge is queued now (behind what is on the wire)."""
         now = self.time()
+        if self._clock() > self.cycle_start:
+            self.cycle_start = self._clock()
         if msg.arbitration_id == codec.SYNC_COB_ID:
             self.tpdo_done.append(math.nan)
-        elif self.cycle_start < self._clock():
-            self.cycle_start = self._clock()
+        self._fill_idle(now)
         self.bridge_end = self._occupy(now, msg)
 
     def drives_sent(self, frames: list[can.Message]) -> None:
-        """Frames of the drives, ready ``latency`` after the bridge's last frame."""
-        ready = max(self.time(), self.bridge_end) + self.latency
-        for msg in sorted(frames, key=lambda m: m.arbitration_id):
-            end = self._occupy(ready, msg)
-            self.arrivals.append((end, msg))
-            if codec.split_cob_id(msg.arbitration_id)[0] in (codec.TPDO1_BASE, codec.TPDO2_BASE) \
-                    and self.tpdo_done:
-                done = end - self.cycle_start
-                last = self.tpdo_done[-1]
-                self.tpdo_done[-1] = done if math.isnan(last) else max(last, done)
+        """Frames the drives produced while handling the bridge's frames."""
+        now = self.time()
+        answers = []
+        for msg in frames:
+            if codec.split_cob_id(msg.arbitration_id)[0] in (codec.HEARTBEAT_BASE,
+                                                             codec.EMCY_BASE):
+                self.deferred.append((now, msg))
+            else:
+                answers.append(msg)
+        ready = max(now, self.bridge_end) + self.latency
+        self._fill_idle(ready)
+        for msg in sorted(answers, key=lambda m: m.arbitration_id):
+            self._arrive(self._occupy(ready, msg), msg)
 
     def take(self, timeout: float) -> can.Message | None:
         """The next frame that is on the wire within ``timeout`` s, advancing the time."""
         now = self.time()
-        if self.arrivals and self.arrivals[0][0] <= now + timeout + 1e-12:
-            end, msg = self.arrivals.popleft()
+        horizon = now + max(timeout or 0.0, 0.0)
+        self._fill_idle(horizon)
+        if self.arrivals and self.arrivals[0][0] <= horizon + 1e-12:
+            end, _, msg = self.arrivals.pop(0)
             self.t = max(now, end)
             return msg
-        self.t = now + max(timeout or 0.0, 0.0)
+        self.t = horizon
         return None
 
 

@@ -637,7 +637,7 @@ class BridgeCore:
                              f'write 0x{index:04X}:{sub:02X} ({name}) = {_hex(value, size)}'))
             if verify:
                 read(index, sub, name, _equals(value, size, signed,
-                                               f'0x{index:04X}:{sub:02X} ({name})'))
+                                               f'0x{index:04X}:{sub:02X} ({name})', size == 4))
 
         if p.check_settings:
             rated = round(1000 * j.rated_torque)
@@ -678,7 +678,7 @@ class BridgeCore:
                 write(comm, 1, f'{name} COB-ID', cob, 4, verify=False)
             if p.check_settings or p.configure_pdos:
                 read(comm, 1, f'{name} COB-ID', _equals(cob, 4, False, f'0x{comm:04X}:01 '
-                                                        f'{name} COB-ID (valid)'))
+                                                        f'{name} COB-ID (valid)', True))
                 rx = name.startswith('R')
                 read(comm, 2, f'{name} transmission type', _sync_type(comm, name, rx))
                 read(mapping, 0, f'{name} mapped objects', _equals(
@@ -686,7 +686,7 @@ class BridgeCore:
                     f'objects'))
                 for i, entry in enumerate(layout, 1):
                     read(mapping, i, f'{name} mapping {i}', _equals(
-                        entry, 4, False, f'0x{mapping:04X}:{i:02X} {name} mapped object'))
+                        entry, 4, False, f'0x{mapping:04X}:{i:02X} {name} mapped object', True))
         write(codec.CONSUMER_HEARTBEAT_TIME, 1, 'consumer heartbeat time',
               codec.heartbeat_consumer_entry(p.node_id, round(p.consumer_time * 1000)), 4)
         write(codec.ABORT_CONNECTION_OPTION, 0, 'abort connection option code',
@@ -1092,12 +1092,14 @@ def _hex(value: int, size: int) -> str:
     return f'0x{value:0{2 * size}X}' if size == 4 else str(value)
 
 
-def _equals(expected: int, size: int, signed: bool, what: str) -> Callable[[Sdo], str]:
+def _equals(expected: int, size: int, signed: bool, what: str,
+            hexadecimal: bool = False) -> Callable[[Sdo], str]:
     """A check that the read value is ``expected``: '<what> is X, expected Y'."""
+    show = (lambda v: _hex(v, size)) if hexadecimal else str
+
     def check(reply: Sdo) -> str:
         value = reply.value(signed=signed)
-        return '' if value == expected else \
-            f'{what} is {_hex(value, size)}, expected {_hex(expected, size)}'
+        return '' if value == expected else f'{what} is {show(value)}, expected {show(expected)}'
     return check
 
 
