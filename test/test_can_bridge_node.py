@@ -517,3 +517,36 @@ def test_launch_file_starts_controller_gain_server_and_bridge(monkeypatch):
     assert bridge.args == ('bridge_config',)
     assert Path(arguments['bridge_config']['default_value']) == REPO / 'config' / 'can_bridge.yaml'
     assert 'use_sim_time' not in str(nodes['controller'].kwargs['parameters'])   # wall clock
+
+
+# -- fresh commands only (issue 12, finding 6) ------------------------------------------------
+
+def test_an_old_torque_command_is_not_applied(rig):
+    r = rig()
+    r.cycle(20, TORQUE)
+    old = r.node.counters['old_torques']
+    r.send_torque([30.0, 30.0, 30.0], stamp_ns=r.ros_ns - (COMMAND_TIMEOUT + 1) * MS)
+    r.send_torque([30.0, 30.0, 30.0], stamp_ns=0)            # 20 ms old
+    assert r.node.counters['old_torques'] == old + 2
+    r.cycle(1)
+    np.testing.assert_allclose(r.applied(), TORQUE, atol=1e-3)  # the last fresh command
+    r.send_torque([3.0, 3.0, 3.0], stamp_ns=r.ros_ns - COMMAND_TIMEOUT * MS)   # just fresh
+    r.cycle(1)
+    np.testing.assert_allclose(r.applied(), [3.0, 3.0, 3.0], atol=1e-3)
+
+
+def test_after_a_reset_only_a_command_stamped_after_it_enables(rig):
+    r = rig()
+    r.cycle(3, TORQUE)
+    r.sim.send_emcy('axis1', 0x4210)
+    r.cycles_until_tripped(3, TORQUE)
+    r.cycle(2)
+    assert r.reset().success
+    assert r.node.ready and r.states() == {S.SWITCHED_ON}
+    r.send_torque([5.0, 5.0, 5.0], stamp_ns=r.ros_ns - MS)    # from before the reset
+    r.cycle(3)
+    assert r.node.ready and not r.node.operational            # still SWITCHED_ON, torque 0
+    assert r.states() == {S.SWITCHED_ON} and np.all(r.applied() == 0.0)
+    r.cycle(1, [2.0, -2.0, 1.0])                              # stamped now: enables
+    assert r.node.operational and r.states() == {S.OPERATION_ENABLED}
+    np.testing.assert_allclose(r.applied(), [2.0, -2.0, 1.0], atol=1e-3)
