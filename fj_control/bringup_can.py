@@ -163,11 +163,20 @@ def bridge_joints(robot: RobotConfig, defaults: dict | None = None,
 
 def bridge_overrides(joints: Sequence[JointConfig], channels: Sequence[str], period: float,
                      sync_mode: str, autostart: bool) -> list[Parameter]:
-    """Bridge parameters for simulated drives on the virtual bus."""
+    """Bridge parameters for simulated drives on the virtual bus.
+
+    In ``timer`` mode the drives' watchdogs run on the wall clock of a desktop, not of a
+    real-time PC: the RPDO deadline and the consumer time are relaxed to 100 / 200 ms so
+    that scheduling delays of a loaded machine do not quick-stop them (the robot config
+    keeps 10 / 20 ms)."""
     params = [Parameter('interface', value='virtual'), Parameter('channel', value=channels[0]),
               Parameter('period', value=float(period)),
               Parameter('sync_mode', value=sync_mode), Parameter('autostart', value=autostart),
               Parameter('joints', value=[j.name for j in joints])]
+    if sync_mode == 'timer':
+        params += [Parameter('drive_rpdo_timeout', value=0.1),
+                   Parameter('drive_consumer_time', value=0.2),
+                   Parameter('producer_heartbeat_period', value=0.02)]
     for j, channel in zip(joints, channels):
         params += [Parameter(f'{j.name}.node_id', value=int(j.node_id)),
                    Parameter(f'{j.name}.counts_per_rev', value=int(j.counts_per_rev)),

@@ -340,3 +340,32 @@ def test_no_rclpy_import():
             'fj_control.can.bridge_core, fj_plant_sim.cia402_drive; '
             'assert "rclpy" not in sys.modules, "rclpy imported"')
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+def test_heartbeat_consumer_entry_and_mapping_entry():
+    assert codec.heartbeat_consumer_entry(127, 20) == 0x007F0014     # node bits 16..23
+    assert codec.split_heartbeat_consumer_entry(0x007F0014) == (127, 20)
+    with pytest.raises(ValueError):
+        codec.heartbeat_consumer_entry(128, 20)
+    assert codec.mapping_entry(0x6064, 0, 32) == 0x60640020
+    assert codec.split_mapping_entry(0x60710010) == (0x6071, 0, 16)
+    assert codec.RPDO1_LAYOUT == (0x60400010, 0x60710010)
+
+
+@pytest.mark.parametrize('error_class, status, kind, fatal', [
+    (0x040, 0, 'bus off', True),
+    (0x004, 0x10, 'error passive (RX)', True),
+    (0x004, 0x20, 'error passive (TX)', True),
+    (0x004, 0x04, 'error warning', False),
+    (0x088, 0, 'protocol violation + bus error', False),
+    (0x020, 0, 'no ACK', False),
+])
+def test_error_frame_classes(error_class, status, kind, fatal):
+    assert codec.classify_error_frame(error_class, bytes([0, status, 0, 0, 0, 0, 0, 0])) == \
+        (kind, fatal)
+
+
+def test_wire_time_of_three_drives():
+    # 3 x 79 + 47 out, 3 x (95 + 79) back: 806 bits; worst case 3 x 95 + 55 + 3 x (115 + 95)
+    assert codec.cycle_wire_time(3, 1e6, worst_case=False) == pytest.approx(806e-6)
+    assert codec.cycle_wire_time(3, 1e6, 2e-5) == pytest.approx(990e-6)

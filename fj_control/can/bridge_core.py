@@ -4,8 +4,9 @@
 = 10) over a python-can bus that is passed in. It never starts a thread and reads no
 clock in its logic: :meth:`BridgeCore.cycle` takes ``now``; the blocking
 :meth:`BridgeCore.bring_up` and :meth:`BridgeCore.reset` use the injected ``clock``
-and ``sleep``. The one wall-clock read is the deadline of the blocking receive in a
-cycle (``rx_timeout``), which bounds real waiting on the bus.
+and ``sleep``. The one other clock read is the deadline of the blocking receive in a
+cycle (``rx_timeout`` on ``rx_clock``, the monotonic clock by default), which bounds real
+waiting on the bus.
 
 One control period, ``cycle(now)``:
 
@@ -14,15 +15,24 @@ One control period, ``cycle(now)``:
 2. per drive an RPDO1 (controlword, target torque), then SYNC;
 3. receive until every NMT-operational drive's TPDO1 and TPDO2 are in or ``rx_timeout``
    has passed; heartbeats, EMCYs and error frames are handled as they come;
-4. statusword and feedback checks; return a :class:`CycleResult`.
+4. statusword and feedback checks, the next bring-up step, the bridge's own heartbeat
+   (COB-ID 0x700 + ``protection.node_id``) when due; return a :class:`CycleResult`.
 
 Steps 1-2 are :meth:`BridgeCore.send_cycle`, 3-4 :meth:`BridgeCore.receive_cycle`: a
 bridge with several buses sends on all of them before it receives on any.
 
+Bring-up is carried out by these cycles too (:class:`Phase`), so SYNC and RPDOs run on
+every bus from the first period: :meth:`BridgeCore.begin`, then per drive the SDO
+transfers of :class:`DriveProtection` (watchdogs written and read back, settings and PDO
+records checked), NMT start, the walk to SWITCHED_ON, READY; :meth:`BridgeCore.enable`
+sends 0x0F with the caller's first torque. :func:`bring_up_all` / :func:`enable_all`
+do that for several buses in one loop: no drive is enabled unless every drive on every
+bus is SWITCHED_ON, and all are enabled in the same cycle.
+
 Safe-state policy: every fault trips the whole bridge, latched. From the next RPDO on
 (in the same cycle for the time-based watchdogs) every drive gets target torque 0 and
-controlword QUICK_STOP (0x02): a drive in OPERATION_ENABLED goes to QUICK_STOP_ACTIVE, a
-drive in FAULT stays there. All drives, not only the faulty one: the axes are coupled
+controlword QUICK_STOP (0x02): a drive in OPERATION_ENABLED goes to QUICK_STOP_ACTIVE (and
+with 0x605A = 1..4 on to SWITCH_ON_DISABLED), a drive in FAULT stays there. All drives, not only the faulty one: the axes are coupled
 through the arm, and one axis losing torque while the others keep pushing is not a
 safe state. Only :meth:`BridgeCore.reset` (on request) clears a trip.
 

@@ -22,12 +22,19 @@ Cycles (``sync_mode``, read-only):
   answers, as real CST drives do: one period of transport delay that the plant node does
   not have.
 
-Bring-up (NMT start, 0x6060 = 10, walk to OPERATION_ENABLED) runs once a controller is
-matched on both topics (``autostart``) or on ``~/reset``. Any fault trips every bus into
-quick stop with torque 0, latched; encoders are published only while operational (so a
-controller does not integrate against stopped drives). ``~/reset`` (std_srvs/Trigger)
-zeroes the torque, clears drive faults and walks every drive back; a bring-up that fails
-names the drive and the state it is stuck in, and the node stays up in the fault state.
+Bring-up (drive protection and settings by SDO, NMT start, walk to SWITCHED_ON) runs
+once a controller is matched on both topics (``autostart``) or on ``~/reset``, every bus
+in one cycle loop (``bring_up_all``). When every drive on every bus is SWITCHED_ON the
+node publishes encoders, and the controller's first torque command (timer mode: stamped
+at or after the bring-up, at most ``command_timeout_periods`` old; lockstep: the tick's)
+enables every drive in one cycle with that torque (``enable_all``). Any fault trips every
+bus into quick stop with torque 0, latched; encoders are published only while operational
+or ready (so a controller does not integrate against stopped drives). ``~/reset``
+(std_srvs/Trigger) zeroes the torque, clears drive faults and walks every drive back to
+SWITCHED_ON; a bring-up that fails names the drive and the state it is stuck in (or the
+object that differs), and the node stays up in the fault state. In timer mode a torque
+command older than ``command_timeout_periods`` periods is not applied (counted in
+``old_torques``).
 Every diagnostic of the core goes to /diagnostics at its onset (``<node>: <drive>``), a
 status of each drive and of the node every ``diagnostics_period``.
 """
