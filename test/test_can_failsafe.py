@@ -224,6 +224,28 @@ def test_every_bus_gets_its_sync_every_period_and_all_are_enabled_in_one_cycle(m
         assert rig.plant.states[first[rig]] == [S.OPERATION_ENABLED] * 3   # all at once
         # the first period in OPERATION_ENABLED carries the asked torque, not 0 N·m
         np.testing.assert_allclose(rig.plant.torques[first[rig]], asked, atol=0.02)
+    # can0's drives were started long before can1's, and never missed an RPDO
+    assert [d.connection_lost for r in (can0, can1) for d in r.sim.drives] == [[]] * 6
+
+
+def test_a_short_drive_rpdo_deadline_survives_a_slow_second_bus(make_rig):
+    """The issue: a drive-side RPDO timeout below ~20 ms made autostart fail (can0 had no
+    RPDO while can1 came up). Now every bus cycles from the start: 2 ms is fine."""
+    clock = ManualClock()
+    short = DriveProtection(heartbeat_period=0.002, consumer_time=0.004, rpdo_timeout=0.002)
+    can0 = make_rig(n=3, clock=clock, protection=short)
+    can1 = make_rig(n=3, clock=clock, first_node=4, protection=short)
+    can1.sim.refuse_enable('axis4')
+
+    def sleep(dt):
+        clock.sleep(dt)
+        if clock() >= 0.05 - 1e-9:
+            can1.sim.refuse_enable('axis4', False)
+    bring_up_all([can0.bridge, can1.bridge], 0.5, False, clock, sleep)
+    enable_all([can0.bridge, can1.bridge], [np.ones(3), np.ones(3)], clock(), clock.sleep)
+    assert [d.od[(0x1400, 5)] for r in (can0, can1) for d in r.sim.drives] == [2] * 6
+    assert [d.connection_lost for r in (can0, can1) for d in r.sim.drives] == [[]] * 6
+    assert {d.state for r in (can0, can1) for d in r.sim.drives} == {S.OPERATION_ENABLED}
 
 
 def test_a_bus_that_fails_keeps_every_bus_disabled(make_rig):
