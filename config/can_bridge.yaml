@@ -12,8 +12,11 @@
 # (a joint's 'channel'; the others use the node's). ONE node drives both buses: it sends
 # both SYNCs at the same instant and publishes one encoder message with all six joints,
 # which is what the controller takes; a fault on either bus quick-stops all six drives.
-# The node refuses a bus whose nominal load exceeds 100 % (interface 'virtual' excepted).
-# Other ways out: a 2 ms period, or dropping TPDO2 (the controller uses only positions).
+# The node refuses a bus whose cycle does not fit the period: RPDO1s + SYNC, drive_latency,
+# TPDO1s + TPDO2s with worst-case stuffing (codec.cycle_wire_time: 990 us for three drives
+# at 20 us latency; 3 drives per bus fit at 1 kHz, 6 at 500 Hz), interface 'virtual'
+# excepted. Other ways out: a 2 ms period, or dropping TPDO2 (the controller uses only
+# positions).
 can_bridge:
   ros__parameters:
     interface: socketcan
