@@ -196,6 +196,11 @@ def test_no_drive_is_enabled_while_another_refuses(make_rig):
               codec.RPDO1_BASE and codec.unpack_rpdo1(bytes(m.data))[0] == 0x0F]
     assert enable == []                             # not one 0x0F (issue: 2,002)
     assert np.all(np.concatenate(rig.plant.torques) == 0.0)
+    with pytest.raises(BringUpError, match=r'axis2 \(node 2\) stuck in SWITCH_ON_DISABLED'):
+        rig.bridge.reset(0.2)                       # the same on a reset
+    assert all(S.OPERATION_ENABLED not in states for states in rig.plant.states)
+    assert not [m for m in rig.frames() if codec.split_cob_id(m.arbitration_id)[0] ==
+                codec.RPDO1_BASE and codec.unpack_rpdo1(bytes(m.data))[0] == 0x0F]
 
 
 def test_every_bus_gets_its_sync_every_period_and_all_are_enabled_in_one_cycle(make_rig):

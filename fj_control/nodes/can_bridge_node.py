@@ -565,6 +565,8 @@ class CanBridgeNode(Node):
             level, message = Level.ERROR, fault
         elif not self.started:
             level, message = Level.WARN, 'waiting for the controller'
+        elif self.ready:
+            level, message = Level.WARN, 'drives SWITCHED_ON: waiting for the first torque'
         else:
             level, message = Level.OK, 'operational'
         statuses.append(make_diagnostic(
