@@ -70,7 +70,8 @@ CYCLIC_SYNCHRONOUS_TORQUE = 10   # value of 0x6060 / 0x6061 for CST
 # -- CiA 301 communication objects ----------------------------------------------------
 CONSUMER_HEARTBEAT_TIME = 0x1016   # :01.. u32 = node id << 16 | time [ms]
 PRODUCER_HEARTBEAT_TIME = 0x1017   # u16 [ms]
-RPDO1_COMMUNICATION = 0x1400       # :01 COB-ID u32, :02 transmission type u8, :05 event timer u16 [ms]
+RPDO1_COMMUNICATION = 0x1400       # :01 COB-ID u32, :02 transmission type u8,
+                                   # :05 event timer u16 [ms] (RPDO: deadline)
 RPDO1_MAPPING = 0x1600             # :00 count u8, :01.. entries u32
 TPDO1_COMMUNICATION = 0x1800
 TPDO2_COMMUNICATION = 0x1801
