@@ -34,7 +34,8 @@ Safe-state policy: every fault trips the whole bridge, latched. From the next RP
 controlword QUICK_STOP (0x02): a drive in OPERATION_ENABLED goes to QUICK_STOP_ACTIVE (and
 with 0x605A = 1..4 on to SWITCH_ON_DISABLED), a drive in FAULT stays there. All drives,
 not only the faulty one: the axes are coupled through the arm, and one axis losing
-torque while the others keep pushing is not a safe state. Only :meth:`BridgeCore.reset` (on request) clears a trip.
+torque while the others keep pushing is not a safe state. Only :meth:`BridgeCore.reset`
+(on request) clears a trip.
 
 =======================================  ==========================================
 condition                                reaction
