@@ -163,20 +163,11 @@ def bridge_joints(robot: RobotConfig, defaults: dict | None = None,
 
 def bridge_overrides(joints: Sequence[JointConfig], channels: Sequence[str], period: float,
                      sync_mode: str, autostart: bool) -> list[Parameter]:
-    """Bridge parameters for simulated drives on the virtual bus.
-
-    In ``timer`` mode the drives' watchdogs run on the wall clock of a desktop, not of a
-    real-time PC: the RPDO deadline and the consumer time are relaxed to 100 / 200 ms so
-    that scheduling delays of a loaded machine do not quick-stop them (the robot config
-    keeps 10 / 20 ms)."""
+    """Bridge parameters for simulated drives on the virtual bus."""
     params = [Parameter('interface', value='virtual'), Parameter('channel', value=channels[0]),
               Parameter('period', value=float(period)),
               Parameter('sync_mode', value=sync_mode), Parameter('autostart', value=autostart),
               Parameter('joints', value=[j.name for j in joints])]
-    if sync_mode == 'timer':
-        params += [Parameter('drive_rpdo_timeout', value=0.1),
-                   Parameter('drive_consumer_time', value=0.2),
-                   Parameter('producer_heartbeat_period', value=0.02)]
     for j, channel in zip(joints, channels):
         params += [Parameter(f'{j.name}.node_id', value=int(j.node_id)),
                    Parameter(f'{j.name}.counts_per_rev', value=int(j.counts_per_rev)),
@@ -244,9 +235,15 @@ def make_can_nodes(context, robot: RobotConfig, sync_mode: str = 'lockstep',
             Parameter('use_sim_time', value=lockstep),
             Parameter('transport_delay_periods', value=int(transport_delay))]
             + list(controller_params), **common)
+        # on the wall clock of a desktop (not a real-time PC) the drives' watchdogs get
+        # 100 / 200 ms instead of 10 / 20 ms, so that scheduling delays do not stop them
+        relaxed = [] if lockstep else [Parameter('drive_rpdo_timeout', value=0.1),
+                                       Parameter('drive_consumer_time', value=0.2),
+                                       Parameter('producer_heartbeat_period', value=0.02)]
         bridge = CanBridgeNode(
             buses={c: b.bus for c, b in buses.items()}, clock=clock, sleep=sleep,
-            parameter_overrides=bridge_overrides(joints, channels, period, sync_mode, autostart),
+            parameter_overrides=bridge_overrides(joints, channels, period, sync_mode,
+                                                 autostart) + relaxed,
             context=context, start_parameter_services=services)
     except BaseException:
         for bus in buses.values():

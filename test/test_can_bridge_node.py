@@ -550,3 +550,22 @@ def test_after_a_reset_only_a_command_stamped_after_it_enables(rig):
     r.cycle(1, [2.0, -2.0, 1.0])                              # stamped now: enables
     assert r.node.operational and r.states() == {S.OPERATION_ENABLED}
     np.testing.assert_allclose(r.applied(), [2.0, -2.0, 1.0], atol=1e-3)
+
+
+def test_a_hung_bridge_node_is_caught_by_the_drives_it_configured(rig):
+    """The node (config/can_bridge.yaml's drive protection) stops sending mid-motion: every
+    drive quick-stops by itself, from its RPDO1 deadline (10 ms)."""
+    r = rig(channels=['can0', 'can0', 'can1'])
+    r.cycle(20, TORQUE)
+    assert np.all(r.applied() != 0.0)
+    stopped = None
+    for k in range(1, 100):                          # the node is hung: no cycle, no frame
+        r.clock.sleep(PERIOD)
+        for sim in r.sims.values():
+            sim.free_step()
+        if stopped is None and np.all(r.applied() == 0.0):
+            stopped = k
+    assert stopped == 11
+    assert r.states() == {S.SWITCH_ON_DISABLED}
+    assert {code for sim in r.sims.values() for d in sim.drives
+            for _, code in d.connection_lost[:1]} == {0x8250}
