@@ -235,9 +235,15 @@ def make_can_nodes(context, robot: RobotConfig, sync_mode: str = 'lockstep',
             Parameter('use_sim_time', value=lockstep),
             Parameter('transport_delay_periods', value=int(transport_delay))]
             + list(controller_params), **common)
+        # on the wall clock of a desktop (not a real-time PC) the drives' watchdogs get
+        # 100 / 200 ms instead of 10 / 20 ms, so that scheduling delays do not stop them
+        relaxed = [] if lockstep else [Parameter('drive_rpdo_timeout', value=0.1),
+                                       Parameter('drive_consumer_time', value=0.2),
+                                       Parameter('producer_heartbeat_period', value=0.02)]
         bridge = CanBridgeNode(
             buses={c: b.bus for c, b in buses.items()}, clock=clock, sleep=sleep,
-            parameter_overrides=bridge_overrides(joints, channels, period, sync_mode, autostart),
+            parameter_overrides=bridge_overrides(joints, channels, period, sync_mode,
+                                                 autostart) + relaxed,
             context=context, start_parameter_services=services)
     except BaseException:
         for bus in buses.values():
