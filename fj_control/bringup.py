@@ -190,7 +190,7 @@ def run_lockstep(robot: RobotConfig, mode: str, trajectory: JointTrajectory, ste
     """Gain server, controller and plant (lockstep) in one process; send ``trajectory``
     once the gains for ``ratios`` are in, start the plant, record ``steps`` ticks from
     ``start_ns``. Returns (link (steps, N), torque (steps, N)) in the offline convention:
-    row i pairs the torque of tick i with the link angles after it (tick i + 1)."""
+    row i is tick i: its torque and the link angles at its own time (the encoder instant)."""
     names = robot.names
     period_ns = round(robot.controller.period * NS_PER_S)
     context = rclpy.Context()
@@ -217,7 +217,7 @@ def run_lockstep(robot: RobotConfig, mode: str, trajectory: JointTrajectory, ste
                    and last_torque in recorder.torque, timeout, f'{what} to finish')
         if servo.faulted:
             raise RuntimeError(f'{what}: controller faulted: {servo.watchdog.reason}')
-        link = np.array([recorder.link[start_ns + (i + 1) * period_ns] for i in range(steps)])
+        link = np.array([recorder.link[start_ns + i * period_ns] for i in range(steps)])
         torque = np.array([recorder.torque[start_ns + i * period_ns] for i in range(steps)])
         return link, torque
     finally:

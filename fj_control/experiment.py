@@ -125,6 +125,10 @@ def make_controller(cases, joint, controller, gains):
 def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
     """Run all cases on batched plants; returns link angle and torque, shape (steps, cases).
 
+    Row i is tick i: the link angle at ``t_i`` (the instant the encoder sample of tick i is
+    taken, so it is scored against the reference at ``t_i``) and the torque applied from
+    ``t_i`` to ``t_{i+1}``.
+
     Two batches: the P-PI cascade cases, and all others (one JointController). Shaper cases
     get their shaped reference per case; metrics are taken against the original command.
     """
@@ -141,10 +145,10 @@ def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarra
         refs = peers.shaped_references(sub, joint, controller, ref)
         plant = JointPlant([true_joint(joint, c) for c in sub], controller.period)
         for i in range(n_steps):
+            link[i, idx] = plant.link_angle      # at t_i, where the reference is scored
             tau = ctrl.step(plant.measured_motor_angle, refs.position[i], refs.velocity[i],
                             refs.acceleration[i], refs.jerk[i])
             plant.step(tau)
-            link[i, idx] = plant.link_angle
             torque[i, idx] = plant.applied_torque
     return link, torque
 
@@ -207,6 +211,7 @@ def ideal_motor_run(joint: JointParams, case: Case, controller: ControllerParams
     theta_m_prev = 0.0
     out = np.empty(len(ref.t))
     for i in range(len(ref.t)):
+        out[i] = x[0]                        # the link at t_i
         theta_f, _ = modified_reference(x[0], x[1], ref.position[i], ref.velocity[i],
                                         ref.acceleration[i], r, assumed.stiffness,
                                         assumed.link_inertia, assumed.link_damping,
@@ -214,7 +219,6 @@ def ideal_motor_run(joint: JointParams, case: Case, controller: ControllerParams
         u = np.array([theta_f / r, (theta_f - theta_m_prev) / (r * controller.period)])
         theta_m_prev = theta_f
         x = phi @ x + gam @ u
-        out[i] = x[0]
     return out
 
 

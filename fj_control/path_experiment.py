@@ -780,8 +780,8 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
                     switches += changed.size
                 current = wanted
             design[i] = [g[c] for g, c in zip(grid.ratios, current)]
+        link[i] = plant.link_angle               # at t_i, where the reference is scored
         plant.step(ctrl.step(*inputs[:5], torque_offset=inputs[5]))
-        link[i] = plant.link_angle
         torque[i] = plant.applied_torque
     if log is not None:
         log.t, log.duration, log.reference = ref.t, ref.duration, ref
