@@ -35,7 +35,7 @@ from fj_plant_sim.joint_plant import JointPlant
 
 RATIOS = (0.2, 0.5, 1.0, 1.5, 2.0)
 ERRORS = (-0.2, 0.0, 0.2)
-PAPER_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled')
+PAPER_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_aggressive')
 METHODS = PAPER_METHODS + ('robust_ff',) + peers.PEER_METHODS
 MOVE_DEG = -10.0
 DEFAULT_JERK = 200.0   # rad/s^3: reaches 5 rad/s^2 in 25 ms; the move lasts 0.40 s (0.37 s bang-bang)
@@ -65,13 +65,17 @@ class GainBook:
         self.ff_schedule = GainSchedule.build(joint, self.ff_controller)
         self._exact: dict[float, float] = {}
 
-    def gain(self, kind: str, ratio: float) -> float:
+    def gain(self, kind: str, ratio: float, design: ControllerParams | None = None) -> float:
+        """k of ``kind`` at ``ratio``; 'exact' solves the LMI with ``design`` (default: the
+        book's controller), e.g. a method's own tuning (``MethodSetup.controller``)."""
         if kind == 'none':
             return 0.0
         if kind == 'exact':
-            if ratio not in self._exact:
-                self._exact[ratio] = robust_design(self.joint, ratio, self.controller).k
-            return self._exact[ratio]
+            design = design or self.controller
+            key = (ratio, design.slope, design.robust_weight_h, design.robust_weight_d)
+            if key not in self._exact:
+                self._exact[key] = robust_design(self.joint, ratio, design).k
+            return self._exact[key]
         if kind == 'scheduled':
             return float(self.schedule.gain(ratio))
         if kind == 'scheduled_ff':
@@ -97,15 +101,15 @@ def build_controller(cases, joint, controller, gains: GainBook,
     designs, mods, ks, ffs, cache = [], [], [], [], {}
     for case in cases:
         setup = SETUPS[case.method]
-        key = (case.inertia_ratio, setup.feedforward)
+        design = setup.controller(controller)
+        key = (case.inertia_ratio, setup.feedforward, setup.design)
         if key not in cache:
-            design = controller.tracking() if setup.feedforward else controller
             cache[key] = design_joint(joint.at_inertia(case.inertia_ratio), design,
                                       disturbance=bool(setup.feedforward))
         designs.append(cache[key])
         mods.append(setup.modification)
         ffs.append(setup.feedforward)
-        ks.append(gains.gain(setup.gain, case.inertia_ratio))
+        ks.append(gains.gain(setup.gain, case.inertia_ratio, design))
     return JointController(designs, mods, ks, ffs, transport_delay=transport_delay)
 
 
@@ -262,7 +266,8 @@ def _reduction(base: float, value: float) -> float:
     return 100.0 * (1.0 - value / base) if base and math.isfinite(base) and math.isfinite(value) else math.nan
 
 
-TABLE_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff')
+TABLE_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_aggressive',
+                 'robust_ff')
 
 
 def markdown_table(rows: list[dict], methods=TABLE_METHODS) -> str:
@@ -332,6 +337,11 @@ def main(argv: list[str] | None = None) -> int:
     step.add_argument('--config', type=Path, default=None, help='robot YAML (default config/robot.yaml)')
     step.add_argument('--jerk', type=float, default=DEFAULT_JERK, help='reference jerk limit [rad/s^3]')
     step.add_argument('--no-figures', action='store_true')
+    tune = sub.add_parser('tune-robust', help='sweep lambda and D of the robust method over '
+                          'the sec. 4.1 grid against its constraints (fj_control/tuning.py)')
+    tune.add_argument('--config', type=Path, default=None, help='robot YAML')
+    tune.add_argument('--slopes', type=float, nargs='+', default=None, help='lambda values')
+    tune.add_argument('--weights-d', type=float, nargs='+', default=None, help='D values')
     sub.add_parser('path', add_help=False,
                    help='sec. 4.2: six-axis rectangle path on the coupled plant (see path --help)')
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -350,6 +360,16 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown_table(rows))
         print('\n(peer methods per case: see the CSV)')
         print(f'\n{len(rows)} cases in {elapsed:.1f} s; table in {args.out / "joint_step.csv"}')
+    elif args.command == 'tune-robust':
+        from . import tuning
+        robot = load_robot(args.config)
+        rows = tuning.sweep(robot, args.slopes or tuning.SLOPES, args.weights_d or tuning.WEIGHTS_D)
+        print(tuning.table(rows))
+        chosen = tuning.best(rows)
+        print('\nbars: no saturation, overshoot <= %g deg, zeta_min >= %g in all 45 cases; '
+              % (tuning.MAX_OVERSHOOT_DEG, tuning.MIN_DAMPING)
+              + ('none met' if chosen is None else
+                 f'best: lambda = {chosen.slope:g}, D = {chosen.weight_d:g}'))
     return 0
 
 

@@ -85,7 +85,8 @@ from .core.schedule import GainSchedule
 from .experiment import SETUPS, GainBook, MethodSetup, write_csv as write_table
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 
-PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff', 'ppi_ff',
+PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_aggressive',
+                'robust_ff', 'ppi_ff',
                 'shaper_zv', 'shaper_zvd', 'conventional_posesched', 'robust_ff_posesched')
 CSV_COLUMNS = ('method', 'max_path_error_mm', 'rms_path_error_mm', 'duration_s')
 CENTRE = (2.1, 0.0, 0.5)      # m: rectangle centre; far corners at 2.38 m of 2.63 m reach
@@ -479,8 +480,8 @@ def method_design(method: str, joint: JointParams, robot: RobotConfig, ratio: fl
     """Observer and feedback of ``method`` for ``joint`` at inertia ``ratio`` (robust_ff and
     its variant: ``ControllerParams.tracking`` with the disturbance observer)."""
     setup = method_setup(method)
-    design = robot.controller.tracking() if setup.feedforward else robot.controller
-    return design_joint(joint.at_inertia(float(ratio)), design, disturbance=bool(setup.feedforward))
+    return design_joint(joint.at_inertia(float(ratio)), setup.controller(robot.controller),
+                        disturbance=bool(setup.feedforward))
 
 
 def build_path_controller(method: str, joints: Sequence[JointParams], robot: RobotConfig,
@@ -496,7 +497,8 @@ def build_path_controller(method: str, joints: Sequence[JointParams], robot: Rob
                                     robot.controller.period)
     setup = method_setup(method)
     designs = [method_design(method, j, robot, r) for j, r in zip(joints, ratios)]
-    gains = [book.gain(setup.gain, float(r)) for book, r in zip(books, ratios)]
+    design = setup.controller(robot.controller)
+    gains = [book.gain(setup.gain, float(r), design) for book, r in zip(books, ratios)]
     n = len(designs)
     return JointController(designs, [setup.modification] * n, gains, [setup.feedforward] * n)
 

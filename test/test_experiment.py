@@ -35,26 +35,47 @@ def test_key_numbers_at_nominal_pose_are_stable(rows):
     # values of this deterministic run, pinned to 1 %: a change here is a change of behaviour
     conv = _row(result, 1.0, 0.0, 0.0, 'conventional')
     robust = _row(result, 1.0, 0.0, 0.0, 'robust')
+    aggressive = _row(result, 1.0, 0.0, 0.0, 'robust_aggressive')
     ff = _row(result, 1.0, 0.0, 0.0, 'robust_ff')
     # (each link sample scored at its own time: 1 ms more delay than before that fix)
     assert conv['servo_delay_ms'] == pytest.approx(105.9, rel=0.01)
     assert conv['settling_ms'] == pytest.approx(248.0, rel=0.01)
-    assert robust['servo_delay_ms'] == pytest.approx(48.96, rel=0.01)
+    assert robust['servo_delay_ms'] == pytest.approx(67.17, rel=0.01)
+    assert aggressive['servo_delay_ms'] == pytest.approx(48.96, rel=0.01)
     assert abs(ff['servo_delay_ms']) < 2.0
     assert ff['max_error_deg'] < 0.1 < conv['max_error_deg']
     assert conv['zeta_min'] == pytest.approx(0.70, abs=0.01)
 
 
-def test_paper_method_about_halves_the_delay_everywhere_and_robust_ff_removes_it(rows):
-    """robust: >= 49 % everywhere (49.8 % in the worst corner, J 2x +20 %, K -20 %)."""
+BARS = {'robust': 0.32, 'robust_scheduled': 0.32, 'robust_aggressive': 0.49, 'robust_ff': 0.95}
+
+
+def test_delay_reductions_everywhere(rows):
+    """Worst corner of each method against conventional in the same case: robust 32.5 %
+    (within its constraints), robust_aggressive 49.8 % (J 2x, +20 %, K -20 %), robust_ff 97 %."""
     result, _ = rows
     for r in result:
-        if r['method'] not in ('robust', 'robust_scheduled', 'robust_ff'):
+        if r['method'] not in BARS:
             continue
         conv = _row(result, r['inertia_ratio'], r['inertia_error'], r['stiffness_error'],
                     'conventional')
         reduction = 1 - r['servo_delay_ms'] / conv['servo_delay_ms']
-        assert reduction >= (0.95 if r['method'] == 'robust_ff' else 0.49), r
+        assert reduction >= BARS[r['method']], r
+
+
+def test_the_robust_row_keeps_its_constraints_in_every_case_and_the_aggressive_does_not(robot, rows):
+    """No saturation, overshoot <= 0.05 deg, zeta_min >= 0.2 (fj_control.tuning's bars)."""
+    from fj_control import tuning
+    result, _ = rows
+    limit = robot.joints[0].torque_limit
+    robust = [r for r in result if r['method'] == 'robust']
+    assert len(robust) == 45
+    assert max(r['peak_torque_nm'] for r in robust) < tuning.SATURATION * limit
+    assert max(r['overshoot_deg'] for r in robust) <= tuning.MAX_OVERSHOOT_DEG
+    assert min(r['zeta_min'] for r in robust) >= tuning.MIN_DAMPING
+    aggressive = [r for r in result if r['method'] == 'robust_aggressive']
+    assert max(r['overshoot_deg'] for r in aggressive) > 0.5          # 0.675 deg
+    assert min(r['zeta_min'] for r in aggressive) < 0.1               # 0.085
 
 
 def test_scheduled_gain_reproduces_the_exact_lmi_gain(rows):
@@ -85,3 +106,12 @@ def test_summary_without_conventional_rows_says_n_a_instead_of_failing():
     table = ex.summary_table([row], joint, ('robust_ff',))
     line = table.splitlines()[-1]
     assert line.startswith('| robust_ff | n/a | n/a | 50 | 40.0 (limit 75)')
+
+
+def test_tuning_best_is_the_feasible_row_with_the_largest_delay_reduction():
+    from fj_control.tuning import TuningRow, best
+    def row(d, red, feasible):
+        return TuningRow(40.0, d, 2.0 / d, red, red - 3, -10.0, 0.0, 60.0, 0.3, feasible)
+    rows = [row(40, 54.0, False), row(60, 35.0, True), row(70, 26.0, True)]
+    assert best(rows).weight_d == 60
+    assert best([row(40, 54.0, False)]) is None

@@ -307,9 +307,9 @@ def test_servo_reproduces_the_offline_experiment_bit_exactly():
                               ref.acceleration[k, None] * np.ones(2)), 0)
     plant = JointPlant([ex.true_joint(AXIS1, c) for c in cases], CTRL.period)
     for i in range(len(ref.t)):
+        assert plant.link_angle.tolist() == link[i].tolist()      # the link at t_i
         out, _ = s.on_encoder(i * MS, plant.measured_motor_angle, 0.0)
         plant.step(out.torque)
-        assert plant.link_angle.tolist() == link[i].tolist()
 
 
 # ------------------------------------------------------------ schedules, helpers ---

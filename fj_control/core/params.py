@@ -131,9 +131,12 @@ class ControllerParams:
     # Observer poles (4 states [th_m, w_m, th_s, w_L]) as multiples of the resonance.
     observer_poles: tuple[tuple[float, float], ...] = ((2.5, 0.8), (3.0, 0.8))
     disturbance_pole: float = 0.3        # robust_ff's torque-disturbance estimate, x resonance
-    slope: float = 40.0                  # lambda of s = de + lambda e [1/s] (paper's method)
+    # lambda and D of the paper's method: the best sec. 4.1 delay reduction that keeps no
+    # saturation, overshoot <= 0.05 deg and zeta_min >= 0.2 in all 45 cases
+    # (``fj-experiment tune-robust``; the paper-like 40 / 40 is ``robust_aggressive``)
+    slope: float = 70.0                  # lambda of s = de + lambda e [1/s] (paper's method)
     robust_weight_h: float = 1.0         # H: weight on s in z
-    robust_weight_d: float = 40.0        # D: weight on theta_fr in z (k ~ 2 H/D, polytopic, 1.5 gamma_min)
+    robust_weight_d: float = 100.0       # D: weight on theta_fr in z (k ~ 2 H/D, polytopic, 1.5 gamma_min)
     ff_slope: float = 20.0               # lambda for robust_ff
     ff_weight_d: float = 400.0           # D for robust_ff (slower s-loop: the motor now follows)
     # robust_ff's own poles (tracking form): chosen for worst-case damping at +-20 %
