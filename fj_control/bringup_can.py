@@ -311,7 +311,8 @@ def run_method(method: str, robot: RobotConfig, corners, ref, gains: ex.GainBook
         if servo.faulted or not bridge.operational:
             raise RuntimeError(f'{method}: faulted: {servo.watchdog.reason} {bridge.fault}')
         first = sync0 + START_TICKS               # SYNC of reference sample 0
-        link = np.array(sim.plant.link[first - 1:first - 1 + steps])
+        # the link at each sample's own SYNC (after step first - 1): scored at its own time
+        link = np.array(sim.plant.link[first - 2:first - 2 + steps])
         applied = np.array(sim.plant.applied[first:first + steps])
         torque = np.array([recorder.torque[start_ns + i * period_ns] for i in range(steps)])
         bus_torque = np.full((steps, n), np.nan)
