@@ -15,11 +15,17 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt setup.py
+# control_msgs is not on PyPI: interfaces/build_control_msgs.py builds the interfaces the
+# package uses (interfaces/control_msgs) into the venv with rosidl from the wheels, or
+# builds nothing where a ROS 2 installation provides control_msgs (docs/interfaces.md).
+INTERFACES := $(wildcard interfaces/control_msgs/*.* interfaces/control_msgs/*/*)
+
+$(STAMP): requirements.txt setup.py interfaces/build_control_msgs.py $(INTERFACES)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip==26.3
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python interfaces/build_control_msgs.py
 	touch $(STAMP)
 
 # The main job: the sec. 4.1 step through the ROS nodes (lockstep), then the offline grid
