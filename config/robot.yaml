@@ -6,7 +6,11 @@
 # link_inertia and inertia_range of axes 2-6 follow the rigid-body model urdf/fj165.urdf
 # (M_ii at pose iii; a range containing M_ii over the flange-down workspace at the rated
 # payload), not the data file: docs/robot_model.md, "Achieved inertias", says why.
-/**:
+# Section "/**/*" (every node, any namespace), not "/**": rclpy applies a node's sections in
+# the order their names first appear, and "/**" is the name under which `-p name:=value`
+# and launch-file parameters arrive; so "/**" must first appear after the node-named
+# sections of controller.yaml/plant.yaml, or those beat the command line (docs/launch.md).
+/**/*:
   ros__parameters:
     joints: [axis1, axis2, axis3, axis4, axis5, axis6]
     axis1:
