@@ -1,0 +1,205 @@
+"""Recordings: every ``/fj/*`` topic, ``/diagnostics`` and ``/clock`` into MCAP.
+
+    fj-sim run --record run.mcap
+    fj-can run --record run.mcap
+    ros2 launch fj_control sim.launch.py recorder:=true record_file:=run.mcap
+    ros2 run fj_control recorder_node --ros-args -p file:=run.mcap
+
+Written with rosbags (pure Python, rosbag2 format 9, MCAP storage). Each topic is one
+channel whose schema is the ROS 2 message definition (``ros2msg``, with every nested type)
+and its RIHS01 type hash. Messages are stored as they arrive (CDR, not re-serialised),
+stamped with the recorder's clock: sim time where it uses it (lockstep, like the other
+nodes), else system time, as ``ros2 bag record`` does. A ``FILE.mcap`` is one MCAP
+file (PlotJuggler, Foxglove, ``rosbags`` and ``ros2 bag play`` open it); any other name
+becomes a rosbag2 folder (metadata.yaml + MCAP). docs/recording.md has the PlotJuggler
+layout.
+
+Topics are found from the ROS graph every ``discovery_period`` (steady time, so it works
+before the first ``/clock``): those starting with one of ``prefixes`` or named in
+``topics``. Each subscription takes its QoS from the topic's publishers: transient local
+where they all are (latched gains get their value), best effort where any is.
+"""
+from __future__ import annotations
+
+import importlib
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+DEFAULT_PREFIXES = ['/fj/']
+DEFAULT_TOPICS = ['/diagnostics', '/clock', '/controller/controller_state']
+QUEUE_DEPTH = 1000          # keep-last queue of each subscription (messages, not bytes)
+
+
+def message_class(type_name: str):
+    """The Python class of ``pkg/msg/Type`` (imported from the installed package)."""
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def definition_file(type_name: str) -> Path:
+    """``<prefix>/share/<pkg>/msg/<Type>.msg`` of an installed message package."""
+    package, kind, name = type_name.split('/')
+    module = Path(importlib.import_module(package).__file__).resolve()
+    for prefix in module.parents:
+        candidate = prefix / 'share' / package / kind / f'{name}.msg'
+        if candidate.is_file():
+            return candidate
+    raise LookupError(f'no {kind}/{name}.msg installed for {type_name}')
+
+
+def _nested_names(value) -> set[str]:
+    """Every ``pkg/msg/Type`` string in a rosbags field-definition structure."""
+    if isinstance(value, str):
+        return {value} if value.count('/') == 2 else set()
+    if isinstance(value, (tuple, list)):
+        return set().union(*(_nested_names(v) for v in value)) if value else set()
+    return set()
+
+
+def typestore_with(type_names, find_file: Callable[[str], Path] = definition_file):
+    """The rosbags Jazzy typestore plus every listed type it lacks, read from .msg files.
+
+    Nested types the store lacks are added too (depth first).
+    """
+    store = get_typestore(Stores.ROS2_JAZZY)
+    missing = [t for t in type_names if t not in store.fielddefs]
+    while missing:
+        name = missing.pop()
+        if name in store.fielddefs:
+            continue
+        types = get_types_from_msg(find_file(name).read_text(encoding='utf-8'), name)
+        nested = _nested_names(list(types.values())) - set(store.fielddefs) - set(types)
+        if nested:
+            missing += [name, *nested]
+            continue
+        store.register(types)
+    return store
+
+
+class McapRecording:
+    """A recording being written: ``add_topic`` once per topic, ``write`` CDR bytes, ``close``.
+
+    ``path`` ending in ``.mcap``: one MCAP file (written in a temporary rosbag2 folder
+    beside it and moved into place on ``close``); otherwise a rosbag2 folder.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f'{self.path} exists already; not overwriting a recording')
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._single_file = self.path.suffix == '.mcap'
+        if self._single_file:
+            self._scratch = Path(tempfile.mkdtemp(prefix='.recording_', dir=self.path.parent))
+            bag = self._scratch / self.path.stem
+        else:
+            self._scratch, bag = None, self.path
+        self._writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._bag = bag
+        self._connections = {}
+        self.counts: dict[str, int] = {}
+
+    def add_topic(self, topic: str, type_name: str) -> None:
+        """A channel for ``topic`` with the ROS 2 schema of ``type_name``."""
+        store = typestore_with([type_name])
+        self._connections[topic] = self._writer.add_connection(topic, type_name,
+                                                               typestore=store)
+        self.counts[topic] = 0
+
+    def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        """One serialized (CDR) message of ``topic`` at log time ``stamp_ns``."""
+        self._writer.write(self._connections[topic], int(stamp_ns), data)
+        self.counts[topic] += 1
+
+    def close(self) -> Path:
+        """Finish the file(s); the recording's path."""
+        if self._writer is None:
+            return self.path
+        self._writer.close()
+        self._writer = None
+        if self._single_file:
+            shutil.move(self._bag / f'{self._bag.name}.mcap', self.path)
+            shutil.rmtree(self._scratch)
+        return self.path
+
+
+def subscription_qos(publisher_profiles) -> QoSProfile:
+    """A reader profile that matches every one of these writers' profiles."""
+    profiles = list(publisher_profiles)
+    latched = bool(profiles) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """Subscribes (raw) to the selected topics as they appear and writes them to ``file``."""
+
+    def __init__(self, file: str | Path | None = None, **kwargs) -> None:
+        super().__init__('recorder', **kwargs)
+        name = self.declare_parameter('file', '').value if file is None else str(file)
+        if not name:
+            name = time.strftime('fj_%Y%m%d_%H%M%S.mcap')
+        self.prefixes = list(self.declare_parameter('prefixes', DEFAULT_PREFIXES).value)
+        self.topics = list(self.declare_parameter('topics', DEFAULT_TOPICS).value)
+        period = self.declare_parameter('discovery_period', 0.2).value
+        if not period > 0.0:
+            raise ValueError(f'discovery_period must be > 0, got {period}')
+        self.recording = McapRecording(name)
+        self.recorded: dict[str, object] = {}
+        self._skipped: set[str] = set()
+        self.discover()
+        self.create_timer(period, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'recording to {self.recording.path}')
+
+    def wanted(self, topic: str) -> bool:
+        return topic in self.topics or any(topic.startswith(p) for p in self.prefixes)
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that has a publisher and no subscription yet."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.recorded or topic in self._skipped or not self.wanted(topic):
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            type_name = types[0]
+            try:
+                msg_class = message_class(type_name)
+                self.recording.add_topic(topic, type_name)
+            except (ImportError, AttributeError, LookupError, ValueError) as error:
+                self._skipped.add(topic)
+                self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
+                continue
+            qos = subscription_qos(p.qos_profile for p in publishers)
+            self.recorded[topic] = self.create_subscription(
+                msg_class, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self.recording.write(topic, self.get_clock().now().nanoseconds, data)
+
+    def destroy_node(self) -> None:
+        path = self.recording.close()
+        total = sum(self.recording.counts.values())
+        self.get_logger().info(f'recorded {total} messages on {len(self.recording.counts)} '
+                               f'topics to {path}')
+        super().destroy_node()
+
+
+def main(args=None) -> None:
+    """``recorder_node``: record until Ctrl-C (parameters ``file``, ``prefixes``, ``topics``)."""
+    from fj_control.nodes import run_node
+    run_node(RecorderNode, args)
