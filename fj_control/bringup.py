@@ -365,12 +365,15 @@ def path_table(rows: list[dict]) -> str:
 
 # ------------------------------------------------------------------------ CLI ---
 
-def run(sim_mode: str, mode: str | None = None) -> int:
+def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> int:
     """Bring the system up from the package config files and spin until Ctrl-C.
 
     The nodes' main idiom, with the three nodes in one executor (see
     ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event).
     """
+    if record:
+        from fj_control.recording import check_target
+        check_target(record)
     stop = stop_on_signals()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     files = [f for f in (config_file('robot.yaml'), config_file('controller.yaml'),
@@ -379,6 +382,10 @@ def run(sim_mode: str, mode: str | None = None) -> int:
     nodes = []
     try:
         nodes = list(make_nodes(None, robot, sim_mode, mode, param_files=files))
+        if record:                       # fj_control.recording: /fj/*, /diagnostics, /clock
+            from fj_control.recording import RecorderNode
+            nodes.append(RecorderNode(file=record, parameter_overrides=[
+                Parameter('use_sim_time', value=sim_mode == 'lockstep')]))
         nodes[1].get_logger().info(f'fj-sim up: {sim_mode}, mode '
                                    f'{nodes[1].servo.settings.mode}; Ctrl-C to stop')
         spin_until_stopped(stop, *nodes)
@@ -397,6 +404,8 @@ def main(argv: list[str] | None = None) -> int:
     up = sub.add_parser('run', help='bring up gain server, controller and plant (default)')
     up.add_argument('--realtime', action='store_true', help='real-time plant (default lockstep)')
     up.add_argument('--mode', default=None, help='controller mode (default: controller.yaml)')
+    up.add_argument('--record', metavar='FILE.mcap', default=None,
+                    help='record /fj/*, /diagnostics and /clock to this MCAP file')
     step = sub.add_parser('joint-step', help='sec. 4.1 step experiment through the ROS nodes')
     step.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     step.add_argument('--config', type=Path, default=None, help='robot YAML')
@@ -414,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command in (None, 'run'):
         return run('realtime' if getattr(args, 'realtime', False) else 'lockstep',
-                   getattr(args, 'mode', None))
+                   getattr(args, 'mode', None), getattr(args, 'record', None))
     robot = load_robot(args.config)
     start = time.perf_counter()
     if args.command == 'path':

@@ -388,14 +388,17 @@ def comparison_table(rows: Sequence[dict], offline: Sequence[dict]) -> str:
 
 # ------------------------------------------------------------------------ CLI ---
 
-def run(sync_mode: str, mode: str | None = None) -> int:
+def run(sync_mode: str, mode: str | None = None, record: str | None = None) -> int:
     """Bring the CAN system up (simulated drives, config files) and spin until Ctrl-C."""
+    if record:
+        from fj_control.recording import check_target
+        check_target(record)
     stop = stop_on_signals()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     files = [f for f in (config_file('robot.yaml'), config_file('controller.yaml'))
              if f is not None]
     robot = load_robot(files[0]) if files else load_robot()
-    system = None
+    system, recorder = None, None
     try:
         # the simulated drives are decoupled joints without gravity: no gravity feedforward
         no_gravity = [Parameter('gravity_feedforward', value=False)]
@@ -406,10 +409,16 @@ def run(sync_mode: str, mode: str | None = None) -> int:
         system.bridge.get_logger().info(
             f'fj-can up: {sync_mode}, mode {system.controller.servo.settings.mode}, simulated '
             f'drives on virtual {channels}; Ctrl-C to stop')
-        spin_until_stopped(stop, *system.nodes)
+        if record:                       # fj_control.recording: /fj/*, /diagnostics, /clock
+            from fj_control.recording import RecorderNode
+            recorder = RecorderNode(file=record, parameter_overrides=[
+                Parameter('use_sim_time', value=sync_mode == 'lockstep')])
+        spin_until_stopped(stop, *system.nodes, *([recorder] if recorder else []))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if recorder is not None:
+            recorder.destroy_node()
         if system is not None:
             system.close()
         rclpy.try_shutdown()
@@ -423,6 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     up.add_argument('--realtime', action='store_true',
                     help='bridge on its 1 kHz timer (default lockstep)')
     up.add_argument('--mode', default=None, help='controller mode (default: controller.yaml)')
+    up.add_argument('--record', metavar='FILE.mcap', default=None,
+                    help='record /fj/*, /diagnostics and /clock to this MCAP file')
     step = sub.add_parser('joint-step', help='sec. 4.1 step over CAN, beside the offline run')
     step.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     step.add_argument('--config', type=Path, default=None, help='robot YAML')
@@ -438,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command in (None, 'run'):
         return run('timer' if getattr(args, 'realtime', False) else 'lockstep',
-                   getattr(args, 'mode', None))
+                   getattr(args, 'mode', None), getattr(args, 'record', None))
     robot = load_robot(args.config)
     from fj_control.bringup import default_corners
     corners = default_corners() if args.grid else [(1.0, 0.0, 0.0)]

@@ -14,10 +14,11 @@ file (PlotJuggler, Foxglove, ``rosbags`` and ``ros2 bag play`` open it); any oth
 becomes a rosbag2 folder (metadata.yaml + MCAP). docs/recording.md has the PlotJuggler
 layout.
 
-Topics are found from the ROS graph every ``discovery_period`` (steady time, so it works
-before the first ``/clock``): those starting with one of ``prefixes`` or named in
-``topics``. Each subscription takes its QoS from the topic's publishers: transient local
-where they all are (latched gains get their value), best effort where any is.
+The topics of fj_msgs_py.topics are subscribed at once, with the project's QoS (so a
+lockstep run is recorded from its first tick); any other topic is found in the ROS graph
+every ``discovery_period`` (steady time, so it works before the first ``/clock``): those
+starting with one of ``prefixes`` or named in ``topics``. Such a subscription takes its QoS
+from the topic's publishers: transient local where they all are, best effort where any is.
 """
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from fj_msgs_py import qos as fj_qos
+from fj_msgs_py import topics as fj_topics
+
 DEFAULT_PREFIXES = ['/fj/']
 DEFAULT_TOPICS = ['/diagnostics', '/clock', '/controller/controller_state']
 QUEUE_DEPTH = 1000          # keep-last queue of each subscription (messages, not bytes)
@@ -43,6 +47,24 @@ def message_class(type_name: str):
     """The Python class of ``pkg/msg/Type`` (imported from the installed package)."""
     package, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def type_name_of(msg_class) -> str:
+    """``pkg/msg/Type`` of a generated message class."""
+    return f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}"
+
+
+def known_topic_qos(topic: str) -> QoSProfile:
+    """The reader profile for one of fj_msgs_py.topics: latched ones transient local,
+    /clock best effort (matches any clock writer), the rest reliable; a deep queue."""
+    if topic == fj_topics.CLOCK:
+        base = fj_qos.CLOCK
+    elif topic in (fj_topics.ROBUST_GAINS, fj_topics.LOAD_INERTIA):
+        base = fj_qos.LATCHED
+    else:
+        base = fj_qos.STATE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+                      reliability=base.reliability, durability=base.durability)
 
 
 def definition_file(type_name: str) -> Path:
@@ -83,6 +105,12 @@ def typestore_with(type_names, find_file: Callable[[str], Path] = definition_fil
             continue
         store.register(types)
     return store
+
+
+def check_target(path: str | Path) -> None:
+    """Exit with a clear message where ``path`` exists (before any node is brought up)."""
+    if Path(path).exists():
+        raise SystemExit(f'{path} exists already; not overwriting a recording')
 
 
 class McapRecording:
@@ -161,6 +189,10 @@ class RecorderNode(Node):
         self.recording = McapRecording(name)
         self.recorded: dict[str, object] = {}
         self._skipped: set[str] = set()
+        for topic, msg_class in fj_topics.TOPIC_TYPES.items():
+            if self.wanted(topic):
+                self._record(topic, type_name_of(msg_class), msg_class,
+                             known_topic_qos(topic))
         self.discover()
         self.create_timer(period, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording to {self.recording.path}')
@@ -179,16 +211,23 @@ class RecorderNode(Node):
             type_name = types[0]
             try:
                 msg_class = message_class(type_name)
-                self.recording.add_topic(topic, type_name)
+                typestore_with([type_name])             # its schema can be written
             except (ImportError, AttributeError, LookupError, ValueError) as error:
                 self._skipped.add(topic)
                 self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
                 continue
-            qos = subscription_qos(p.qos_profile for p in publishers)
-            self.recorded[topic] = self.create_subscription(
-                msg_class, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            self._record(topic, type_name, msg_class,
+                         subscription_qos(p.qos_profile for p in publishers))
 
-    def _on_message(self, topic: str, data: bytes) -> None:
+    def _record(self, topic: str, type_name: str, msg_class, qos: QoSProfile) -> None:
+        """Subscribe; the topic's channel is added with its first message."""
+        self.recorded[topic] = self.create_subscription(
+            msg_class, topic, lambda data, t=topic, n=type_name: self._on_message(t, n, data),
+            qos, raw=True)
+
+    def _on_message(self, topic: str, type_name: str, data: bytes) -> None:
+        if topic not in self.recording.counts:
+            self.recording.add_topic(topic, type_name)
         self.recording.write(topic, self.get_clock().now().nanoseconds, data)
 
     def destroy_node(self) -> None:

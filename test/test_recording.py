@@ -58,8 +58,9 @@ def test_recorder_writes_the_selected_topics_and_rosbags_reads_them(context, tmp
                                                      speed_scaling_factor=1.0 + k))
         other.publish(String(data='ignored'))
         executor.spin_once(timeout_sec=0.01)
-    assert _spin_until(executor, lambda: recorder.recording.counts[topics.MOTOR_ENCODERS] == 5
-                       and recorder.recording.counts['/controller/controller_state'] == 5)
+    counts = recorder.recording.counts
+    assert _spin_until(executor, lambda: counts.get(topics.MOTOR_ENCODERS) == 5
+                       and counts.get('/controller/controller_state') == 5)
     wire_hashes = {t: str(source.get_publishers_info_by_topic(t)[0].topic_type_hash)
                    for t in wanted}
     executor.remove_node(recorder)
@@ -114,3 +115,49 @@ def test_a_name_without_mcap_suffix_is_a_rosbag2_folder(tmp_path):
     with Reader(tmp_path / 'bag') as reader:
         stamps = [stamp for _, stamp, _ in reader.messages()]
         assert stamps == [10, 20] and reader.message_count == 2
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
+    """``fj-sim run --record``: every tick from the first, each torque answering its sample."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+    path = tmp_path / 'sim.mcap'
+    fj_sim = Path(sys.executable).with_name('fj-sim')
+    probe = rclpy.create_node('tick_counter', context=context)
+    ticks = []
+    probe.create_subscription(Clock, topics.CLOCK, ticks.append, qos.CLOCK)
+    proc = subprocess.Popen([str(fj_sim), 'run', '--record', str(path)], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    try:
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        assert _spin_until(executor, lambda: len(ticks) >= 100 or proc.poll() is not None,
+                           max_rounds=6000), 'fj-sim did not tick'
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 0
+        probe.destroy_node()
+    store = typestore_with([])
+    found = {}
+    with Reader(path) as reader:
+        for connection, _, raw in reader.messages():
+            found.setdefault(connection.topic, []).append(
+                store.deserialize_cdr(raw, connection.msgtype))
+    encoders = [_stamp_ns(m) for m in found[topics.MOTOR_ENCODERS]]
+    torques = [_stamp_ns(m) for m in found[topics.TORQUE_COMMAND]]
+    assert len(encoders) >= len(ticks) - 1       # all the probe saw, but the one in flight
+    assert encoders[0] == 0 and set(encoders[1:] - __import__('numpy').array(encoders[:-1])) \
+        == {1_000_000}                                   # every 1 ms tick, none lost
+    assert set(torques) <= set(encoders) and len(torques) >= len(encoders) - 1
+    assert len(found[topics.CLOCK]) >= len(encoders) - 1
+    assert len(found[topics.ROBUST_GAINS]) == 1 and len(found[topics.DIAGNOSTICS]) >= 1
+    assert all(len(m.effort) == 6 for m in found[topics.TORQUE_COMMAND])
