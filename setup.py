@@ -32,6 +32,7 @@ setup(
             'gain_server_node = fj_control.nodes.gain_server_node:main',
             'can_bridge_node = fj_control.nodes.can_bridge_node:main',
             'fj-can = fj_control.bringup_can:main',
+            'recorder_node = fj_control.recording:main',
         ],
     },
 )

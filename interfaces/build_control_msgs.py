@@ -47,7 +47,7 @@ def local_include_dirs() -> dict[str, str]:
 
 
 def patch_cmake_exports(prefix: Path) -> list[Path]:
-    """Rewrite the foreign include paths in <prefix>/share/*/cmake/*.cmake; return the files changed."""
+    """Rewrite the foreign include paths in <prefix>/share/*/cmake/*.cmake; the files changed."""
     replacements = local_include_dirs()
     changed = []
     for path in sorted(prefix.glob('share/*/cmake/*.cmake')):

@@ -1,6 +1,7 @@
 """fj_control on a robot PC with CiA 402 drives on SocketCAN: gain server, controller, CAN bridge.
 
     ros2 launch fj_control can.launch.py [mode:=robust] [bridge_config:=/path/can_bridge.yaml]
+        [recorder:=true] [record_file:=run.mcap]
 
 Bring the interfaces up first (the bitrate is set on the link, not by the node)::
 
@@ -14,15 +15,19 @@ throughout (no /clock): the bridge's 1 kHz timer is the control clock. The bridg
 the drives up once the controller is matched; after any fault it holds every drive in
 quick stop until ``ros2 service call /can_bridge/reset std_srvs/srv/Trigger`` (reset the
 controller too: ``/controller/reset``). ``fj-can run`` brings up the same nodes over
-simulated drives where there is no CAN hardware.
+simulated drives where there is no CAN hardware. ``recorder:=true`` adds the recorder node:
+/fj/* and /diagnostics into an MCAP file, in system time (docs/recording.md). Arguments
+override the YAML files (docs/launch.md says why robot.yaml's section is "/**/*").
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'fj_control'
 
@@ -39,6 +44,10 @@ def generate_launch_description():
         DeclareLaunchArgument('bridge_config',
                               default_value=os.path.join(config, 'can_bridge.yaml'),
                               description='CAN bridge parameters (buses, node ids, scaling)'),
+        DeclareLaunchArgument('recorder', default_value='false', choices=['true', 'false'],
+                              description='record /fj/*, /diagnostics to MCAP'),
+        DeclareLaunchArgument('record_file', default_value='',
+                              description='recording file ("" = fj_<date>_<time>.mcap)'),
         Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
              output='screen', parameters=[robot, controller]),
         Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
@@ -47,4 +56,8 @@ def generate_launch_description():
                                              'transport_delay_periods': 1}]),
         Node(package=PACKAGE, executable='can_bridge_node', name='can_bridge', output='screen',
              parameters=[bridge]),
+        Node(package=PACKAGE, executable='recorder_node', name='recorder', output='screen',
+             condition=IfCondition(LaunchConfiguration('recorder')),
+             parameters=[{'file': ParameterValue(LaunchConfiguration('record_file'),
+                                                  value_type=str)}]),
     ])

@@ -1,19 +1,24 @@
 """Simulated fj_control system on a robot PC: gain server, controller and plant simulator.
 
     ros2 launch fj_control sim.launch.py [sim_mode:=lockstep|realtime] [mode:=robust]
+        [recorder:=true] [record_file:=run.mcap]
 
 Every node reads config/robot.yaml (the robot), then its own file (controller.yaml for
 the controller and gain server, plant.yaml for the plant). In lockstep the plant
 publishes /clock and the other nodes use sim time. ``fj-sim run`` brings up the same
-three nodes in one process where ``ros2 launch`` is not available.
+three nodes in one process where ``ros2 launch`` is not available. ``recorder:=true`` adds
+the recorder node: /fj/*, /diagnostics and /clock into an MCAP file (docs/recording.md).
+Arguments override the YAML files (docs/launch.md says why robot.yaml's section is "/**/*").
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'fj_control'
 
@@ -32,6 +37,10 @@ def generate_launch_description():
         DeclareLaunchArgument('mode', default_value='robust',
                               choices=['conventional', 'modified', 'robust', 'robust_ff'],
                               description='controller mode'),
+        DeclareLaunchArgument('recorder', default_value='false', choices=['true', 'false'],
+                              description='record /fj/*, /diagnostics, /clock to MCAP'),
+        DeclareLaunchArgument('record_file', default_value='',
+                              description='recording file ("" = fj_<date>_<time>.mcap)'),
         Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
              output='screen', parameters=[robot, controller]),
         Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
@@ -39,4 +48,9 @@ def generate_launch_description():
                                              'mode': LaunchConfiguration('mode')}]),
         Node(package=PACKAGE, executable='plant_node', name='plant', output='screen',
              parameters=[robot, plant, {'sim_mode': sim_mode}]),
+        Node(package=PACKAGE, executable='recorder_node', name='recorder', output='screen',
+             condition=IfCondition(LaunchConfiguration('recorder')),
+             parameters=[{'use_sim_time': use_sim_time,
+                          'file': ParameterValue(LaunchConfiguration('record_file'),
+                                                  value_type=str)}]),
     ])

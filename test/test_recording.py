@@ -117,6 +117,27 @@ def test_a_name_without_mcap_suffix_is_a_rosbag2_folder(tmp_path):
         assert stamps == [10, 20] and reader.message_count == 2
 
 
+def plotjuggler_names(topic: str, msg) -> set[str]:
+    """Series names as PlotJuggler's ROS 2 parser gives them: nested fields joined by '/',
+    array elements as [i], sensor_msgs/JointState per joint name (/topic/<name>/position)."""
+    if hasattr(msg, 'name') and hasattr(msg, 'effort'):            # JointState
+        return {f'{topic}/{n}/{f}' for f in ('position', 'velocity', 'effort')
+                for n, _ in zip(msg.name, getattr(msg, f))}
+    names = set()
+
+    def walk(prefix, value):
+        if hasattr(value, '__msgtype__'):
+            for field in value.__dataclass_fields__:
+                walk(f'{prefix}/{field}', getattr(value, field))
+        elif hasattr(value, '__len__') and not isinstance(value, str):
+            for i, item in enumerate(value):
+                walk(f'{prefix}[{i}]', item)
+        else:
+            names.add(prefix)
+    walk(topic, msg)
+    return names
+
+
 def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
@@ -161,3 +182,12 @@ def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
     assert len(found[topics.CLOCK]) >= len(encoders) - 1
     assert len(found[topics.ROBUST_GAINS]) == 1 and len(found[topics.DIAGNOSTICS]) >= 1
     assert all(len(m.effort) == 6 for m in found[topics.TORQUE_COMMAND])
+    # every curve of the PlotJuggler layout is a series of this recording (the JTC-state
+    # curves once the controller publishes ~/controller_state)
+    import xml.etree.ElementTree as ET
+    layout = Path(__file__).resolve().parents[1] / 'docs' / 'plotjuggler_layout.xml'
+    curves = {c.get('name') for c in ET.parse(layout).iter('curve')}
+    series = set().union(*(plotjuggler_names(t, m[-1]) for t, m in found.items()))
+    later = {c for c in curves if c.startswith('/controller/controller_state/')}
+    assert len(curves) == 42 and len(later) == 6          # 42 distinct series
+    assert curves - later <= series, sorted(curves - later - series)
