@@ -129,8 +129,13 @@ def _launch_commands(launch_file: Path, arguments: dict) -> dict:
             entity.visit(context)
         elif isinstance(entity, LaunchNode):
             entity._perform_substitutions(context)
-            commands[entity.node_name.split('/')[-1]] = [
-                perform_substitutions(context, part) for part in entity.cmd]
+            command = []
+            for part in entity.cmd:
+                try:
+                    command.append(perform_substitutions(context, part))
+                except AttributeError:        # the name remap, filled in only at execute()
+                    command.append('<ros_specific_argument>')
+            commands[entity.node_name.split('/')[-1]] = command
     return commands
 
 
@@ -144,3 +149,15 @@ def test_launch_files_build_these_command_lines():
     assert [Path(f).name for f in files[:2]] == ['robot.yaml', 'plant.yaml']
     assert yaml.safe_load(Path(files[2]).read_text()) == {
         '/**': {'ros__parameters': {'sim_mode': 'realtime'}}}
+    args = [a for a in plant[plant.index('--ros-args') + 1:] if a != '<ros_specific_argument>'
+            and a != '-r']
+    assert launched_parameters('plant', args)['sim_mode'] == 'realtime'
+    controller = commands['controller']
+    args = [a for a in controller[controller.index('--ros-args') + 1:]
+            if a not in ('<ros_specific_argument>', '-r')]
+    got = launched_parameters('controller', args)
+    assert (got['mode'], got['use_sim_time']) == ('modified', False)
+    recorder = commands['recorder']                    # record_file '' stays a string
+    (params,) = [recorder[i + 1] for i, a in enumerate(recorder) if a == '--params-file']
+    assert yaml.safe_load(Path(params).read_text()) == {
+        '/**': {'ros__parameters': {'use_sim_time': False, 'file': ''}}}
