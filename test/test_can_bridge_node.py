@@ -476,11 +476,14 @@ def test_launch_file_starts_controller_gain_server_and_bridge(monkeypatch):
             self.args, self.kwargs = args, kwargs
 
     modules = {name: types.ModuleType(name) for name in (
-        'launch', 'launch.actions', 'launch.substitutions', 'launch_ros', 'launch_ros.actions')}
+        'launch', 'launch.actions', 'launch.conditions', 'launch.substitutions', 'launch_ros',
+        'launch_ros.actions', 'launch_ros.parameter_descriptions')}
     modules['launch'].LaunchDescription = lambda actions: list(actions)
     for module, name in (('launch.actions', 'DeclareLaunchArgument'),
+                         ('launch.conditions', 'IfCondition'),
                          ('launch.substitutions', 'LaunchConfiguration'),
-                         ('launch_ros.actions', 'Node')):
+                         ('launch_ros.actions', 'Node'),
+                         ('launch_ros.parameter_descriptions', 'ParameterValue')):
         setattr(modules[module], name, type(name, (Action,), {}))
     for name, module in modules.items():
         monkeypatch.setitem(__import__('sys').modules, name, module)
@@ -491,14 +494,14 @@ def test_launch_file_starts_controller_gain_server_and_bridge(monkeypatch):
     exec(compile(path.read_text(), str(path), 'exec'), namespace)
     actions = namespace['generate_launch_description']()
     nodes = {a.kwargs['name']: a for a in actions if type(a).__name__ == 'Node'}
-    assert set(nodes) == {'controller', 'gain_server', 'can_bridge'}
+    assert set(nodes) == {'controller', 'gain_server', 'can_bridge', 'recorder'}
     assert nodes['can_bridge'].kwargs['executable'] == 'can_bridge_node'
     for name in ('controller', 'gain_server'):
         files = [p for p in nodes[name].kwargs['parameters'] if isinstance(p, str)]
         assert files[0].endswith('robot.yaml') and all(Path(f).is_file() for f in files)
     arguments = {a.args[0]: a.kwargs for a in actions
                  if type(a).__name__ == 'DeclareLaunchArgument'}
-    assert set(arguments) == {'mode', 'bridge_config'}
+    assert set(arguments) == {'mode', 'bridge_config', 'recorder', 'record_file'}
     (bridge,) = nodes['can_bridge'].kwargs['parameters']
     assert bridge.args == ('bridge_config',)
     assert Path(arguments['bridge_config']['default_value']) == REPO / 'config' / 'can_bridge.yaml'

@@ -121,14 +121,19 @@ def test_launch_file_starts_the_three_nodes_with_the_config_files(prefix, monkey
 
     modules = {'launch': types.ModuleType('launch'),
                'launch.actions': types.ModuleType('launch.actions'),
+               'launch.conditions': types.ModuleType('launch.conditions'),
                'launch.substitutions': types.ModuleType('launch.substitutions'),
                'launch_ros': types.ModuleType('launch_ros'),
-               'launch_ros.actions': types.ModuleType('launch_ros.actions')}
+               'launch_ros.actions': types.ModuleType('launch_ros.actions'),
+               'launch_ros.parameter_descriptions':
+                   types.ModuleType('launch_ros.parameter_descriptions')}
     modules['launch'].LaunchDescription = lambda actions: list(actions)
     for module, name in (('launch.actions', 'DeclareLaunchArgument'),
                          ('launch.substitutions', 'LaunchConfiguration'),
                          ('launch.substitutions', 'PythonExpression'),
-                         ('launch_ros.actions', 'Node')):
+                         ('launch.conditions', 'IfCondition'),
+                         ('launch_ros.actions', 'Node'),
+                         ('launch_ros.parameter_descriptions', 'ParameterValue')):
         setattr(modules[module], name, type(name, (Action,), {}))
     for name, module in modules.items():
         monkeypatch.setitem(sys.modules, name, module)
@@ -139,10 +144,14 @@ def test_launch_file_starts_the_three_nodes_with_the_config_files(prefix, monkey
     actions = namespace['generate_launch_description']()
     nodes = [a for a in actions if type(a).__name__ == 'Node']
     arguments = {a.args[0] for a in actions if type(a).__name__ == 'DeclareLaunchArgument'}
-    assert arguments == {'sim_mode', 'mode'}
-    assert {n.kwargs['name'] for n in nodes} == {'controller', 'plant', 'gain_server'}
+    assert arguments == {'sim_mode', 'mode', 'recorder', 'record_file'}
+    assert {n.kwargs['name'] for n in nodes} == {'controller', 'plant', 'gain_server',
+                                                 'recorder'}
     for node in nodes:
         assert node.kwargs['package'] == 'fj_control'
         assert (prefix / 'lib' / 'fj_control' / node.kwargs['executable']).is_file()
+        if node.kwargs['name'] == 'recorder':       # only when recorder:=true, no YAML
+            assert 'condition' in node.kwargs
+            continue
         files = [p for p in node.kwargs['parameters'] if isinstance(p, str)]
         assert files[0].endswith('robot.yaml') and all(Path(f).is_file() for f in files)
