@@ -91,6 +91,10 @@ def main() -> None:
         print(f'control_msgs from the ROS 2 installation ({found}): nothing to build')
         return
     prefix = Path(sys.prefix)
+    header = Path(sysconfig.get_paths()['include']) / 'Python.h'
+    if not header.is_file():
+        raise SystemExit(f'{header} is missing: the Python C headers are needed to build '
+                         'control_msgs (Debian: apt-get install python3-dev)')
     patched = patch_cmake_exports(prefix)
     if patched:
         print(f'pointed {len(patched)} CMake exports at this Python and numpy')
