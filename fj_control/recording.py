@@ -10,9 +10,9 @@ channel whose schema is the ROS 2 message definition (``ros2msg``, with every ne
 and its RIHS01 type hash. Messages are stored as they arrive (CDR, not re-serialised),
 stamped with the recorder's clock: sim time where it uses it (lockstep, like the other
 nodes), else system time, as ``ros2 bag record`` does. A ``FILE.mcap`` is one MCAP
-file (PlotJuggler, Foxglove, ``rosbags`` and ``ros2 bag play`` open it); any other name
-becomes a rosbag2 folder (metadata.yaml + MCAP). docs/recording.md has the PlotJuggler
-layout.
+file (for PlotJuggler and Foxglove; read back here with rosbags); any other name becomes a
+rosbag2 folder (metadata.yaml + MCAP, for ``ros2 bag play``). docs/recording.md has the
+PlotJuggler layout.
 
 The topics of fj_msgs_py.topics are subscribed at once, with the project's QoS (so a
 lockstep run is recorded from its first tick); any other topic is found in the ROS graph
