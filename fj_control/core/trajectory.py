@@ -163,6 +163,119 @@ def _clamped_slopes(h, y, v_start, v_end) -> np.ndarray:
     return slopes
 
 
+def _poly_tables(coefficients: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration coefficients side by side, (S, 6, 3, N), and the
+    jerk's (S, 3, N): ``6 c3 + 24 c4 tau + 60 c5 tau^2``, from ascending coefficients."""
+    powers = np.arange(6.0)
+    poly = np.zeros(coefficients.shape[:2] + (3,) + coefficients.shape[2:])
+    poly[:, :, 0] = coefficients
+    poly[:, :5, 1] = coefficients[:, 1:] * powers[1:, None]
+    poly[:, :4, 2] = coefficients[:, 2:] * (powers[2:] * powers[1:-1])[:, None]
+    jerk = coefficients[:, 3:] * (powers[3:] * powers[2:-1] * powers[1:-2])[:, None]
+    return poly, jerk
+
+
+def _start_array(name: str, value, n: int) -> np.ndarray:
+    array = np.zeros(n) if value is None else np.array(value, dtype=float)
+    if array.shape != (n,):
+        raise TrajectoryError(f'{name} must have shape ({n},) to match the points, '
+                              f'got {array.shape}')
+    if not np.all(np.isfinite(array)):
+        raise TrajectoryError(f'{name} not finite: {array!r}')
+    return array
+
+
+class PreparedTrajectory:
+    """The start-independent, O(points) part of a :class:`TrajectorySampler`.
+
+    Built once (off the control tick: validation, knots, every segment's coefficients and
+    their derivative tables); :meth:`TrajectorySampler.from_prepared` then binds a start
+    time and state in O(1). Segment 0 is the only one that depends on the start state for
+    CUBIC and QUINTIC points. The clamped SPLINE couples every slope to the start (through
+    the first spline equation), so its slopes are solved for the start state
+    ``(assumed_position, assumed_velocity)`` given here; a sampler bound to another start
+    re-joins segment 0 only (see ``first_segment``).
+
+    Raises :class:`TrajectoryError` with the :func:`validate_points` reason.
+    """
+
+    def __init__(self, points: TrajectoryPoints, assumed_position=None,
+                 assumed_velocity=None) -> None:
+        error = validate_points(points)
+        if error:
+            raise TrajectoryError(error)
+        n = points.positions.shape[1]
+        self.points = points
+        self.num_joints = n
+        self.interpolation = points.interpolation
+        self.degree = 3 if self.interpolation != QUINTIC else 5
+        self.taken = bool(points.times[0] == 0.0)       # point 0 replaces the start state
+        self.knot_times = points.times if self.taken else np.concatenate([[0.0], points.times])
+        self.h = np.diff(self.knot_times)
+        p_start = _start_array('start_position', assumed_position, n)
+        v_start = _start_array('start_velocity', assumed_velocity, n)
+        self.assumed_position, self.assumed_velocity = p_start, v_start
+        p = self._knots(points.positions, p_start)
+        if self.interpolation == SPLINE:
+            self.slopes = _clamped_slopes(self.h, p, v_start, np.zeros(n))
+            coefficients = _hermite_cubic(self.h, p[:-1], self.slopes[:-1], p[1:],
+                                          self.slopes[1:])
+        elif self.interpolation == CUBIC:
+            v = self._knots(points.velocities, v_start)
+            coefficients = _hermite_cubic(self.h, p[:-1], v[:-1], p[1:], v[1:])
+        else:
+            v = self._knots(points.velocities, v_start)
+            a = self._knots(points.accelerations, np.zeros(n))
+            coefficients = _quintic(self.h, p[:-1], v[:-1], a[:-1], p[1:], v[1:], a[1:])
+        coefficients.setflags(write=False)
+        self.coefficients = coefficients
+        self.poly, self.jerk_poly = _poly_tables(coefficients)
+        self.poly.setflags(write=False)
+        self.jerk_poly.setflags(write=False)
+
+    def _knots(self, field, start):
+        return field if self.taken else np.vstack([start, field])
+
+    def start_state(self, position, velocity=None, acceleration=None) -> tuple:
+        """The start state as three checked (N,) arrays (zeros where None)."""
+        n = self.num_joints
+        return (_start_array('start_position', position, n),
+                _start_array('start_velocity', velocity, n),
+                _start_array('start_acceleration', acceleration, n))
+
+    def first_segment(self, p0, v0, a0) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Segment 0's tables ``(6, 3, N)`` and jerk ``(3, N)`` from the start state, and
+        whether a SPLINE had to be re-joined (start not the assumed one). O(1)."""
+        if len(self.h) == 0:                             # a single point at time 0
+            n = self.num_joints
+            return np.zeros((6, 3, n)), np.zeros((3, n)), False
+        pts, h = self.points, self.h[:1]
+        if self.taken:        # segment 0 joins point 0 to point 1
+            p_a, p_b = pts.positions[0:1], pts.positions[1:2]
+        else:                 # segment 0 joins the start state to point 0
+            p_a, p_b = p0[None], pts.positions[0:1]
+        rebased = False
+        if self.interpolation == SPLINE:
+            same = (np.array_equal(v0, self.assumed_velocity)
+                    and (self.taken or np.array_equal(p0, self.assumed_position)))
+            if same:
+                return self.poly[0], self.jerk_poly[0], False
+            rebased = True
+            c = _hermite_cubic(h, p_a, v0[None], p_b, self.slopes[1:2])
+        elif self.interpolation == CUBIC:
+            v_a = pts.velocities[0:1] if self.taken else v0[None]
+            v_b = pts.velocities[1:2] if self.taken else pts.velocities[0:1]
+            c = _hermite_cubic(h, p_a, v_a, p_b, v_b)
+        else:
+            v_a = pts.velocities[0:1] if self.taken else v0[None]
+            v_b = pts.velocities[1:2] if self.taken else pts.velocities[0:1]
+            a_a = pts.accelerations[0:1] if self.taken else a0[None]
+            a_b = pts.accelerations[1:2] if self.taken else pts.accelerations[0:1]
+            c = _quintic(h, p_a, v_a, a_a, p_b, v_b, a_b)
+        poly, jerk = _poly_tables(c)
+        return poly[0], jerk[0], rebased
+
+
 class TrajectorySampler:
     """Reference position, velocity and acceleration of a trajectory on an absolute clock.
 
@@ -215,66 +328,48 @@ class TrajectorySampler:
 
     def __init__(self, points: TrajectoryPoints, start_time: float, start_position,
                  start_velocity=None, start_acceleration=None) -> None:
-        error = validate_points(points)
-        if error:
-            raise TrajectoryError(error)
-        n = points.positions.shape[1]
+        plan = PreparedTrajectory(points, start_position, start_velocity)
+        self._bind(plan, start_time, *plan.start_state(start_position, start_velocity,
+                                                        start_acceleration))
+
+    @classmethod
+    def from_prepared(cls, plan: 'PreparedTrajectory', start_time: float, start_position,
+                      start_velocity=None, start_acceleration=None) -> 'TrajectorySampler':
+        """The sampler of ``plan`` from this start state, in O(1) of the points.
+
+        Only segment 0 depends on the start state (for CUBIC and QUINTIC exactly; for
+        SPLINE when the start equals the state ``plan`` assumed, else segment 0 is re-joined
+        as a cubic Hermite to point 0's spline slope: position and velocity continuous,
+        acceleration steps there, see :attr:`rebased`). Raises ``TrajectoryError`` on a bad
+        start state.
+        """
+        sampler = cls.__new__(cls)
+        sampler._bind(plan, start_time, *plan.start_state(start_position, start_velocity,
+                                                           start_acceleration))
+        return sampler
+
+    def _bind(self, plan: 'PreparedTrajectory', start_time: float, p_start, v_start,
+              a_start) -> None:
         start_time = float(start_time)
         if not np.isfinite(start_time):
             raise TrajectoryError(f'start_time must be finite, got {start_time!r}')
-        state = []
-        for name, value in (('start_position', start_position),
-                            ('start_velocity', start_velocity),
-                            ('start_acceleration', start_acceleration)):
-            array = np.zeros(n) if value is None else np.array(value, dtype=float)
-            if array.shape != (n,):
-                raise TrajectoryError(f'{name} must have shape ({n},) to match the points, '
-                                      f'got {array.shape}')
-            if not np.all(np.isfinite(array)):
-                raise TrajectoryError(f'{name} not finite: {array!r}')
-            state.append(array)
-        p_start, v_start, a_start = state
-
+        points = plan.points
         self.points = points
-        self.interpolation = points.interpolation
-        self._n = n
+        self.interpolation = plan.interpolation
+        self._n = plan.num_joints
         self._start_time = start_time
         self._end_time = start_time + float(points.times[-1])
         self._start_position = p_start
         self._end_position = np.array(points.positions[-1])
-
-        taken = points.times[0] == 0.0        # point 0 replaces the start state
-
-        def knots(field, start):
-            return field if taken else np.vstack([start, field])
-        knot_times = points.times if taken else np.concatenate([[0.0], points.times])
-        h = np.diff(knot_times)
-        p = knots(points.positions, p_start)
-        if self.interpolation == SPLINE:
-            v = _clamped_slopes(h, p, v_start, np.zeros(n))
-            coefficients = _hermite_cubic(h, p[:-1], v[:-1], p[1:], v[1:])
-        elif self.interpolation == CUBIC:
-            v = knots(points.velocities, v_start)
-            coefficients = _hermite_cubic(h, p[:-1], v[:-1], p[1:], v[1:])
-        else:
-            v = knots(points.velocities, v_start)
-            a = knots(points.accelerations, a_start)
-            coefficients = _quintic(h, p[:-1], v[:-1], a[:-1], p[1:], v[1:], a[1:])
-        coefficients.setflags(write=False)
-        self._coefficients = coefficients
-        self._degree = 3 if self.interpolation != QUINTIC else 5
-        starts = start_time + knot_times[:-1]
+        self._degree = plan.degree
+        self._plan = plan
+        self._poly = plan.poly
+        self._jerk_poly = plan.jerk_poly
+        self._first, self._first_jerk, self.rebased = plan.first_segment(p_start, v_start,
+                                                                         a_start)
+        starts = start_time + plan.knot_times[:-1]
         self._starts_array = starts
         self._starts = starts.tolist()
-        # Position, velocity and acceleration coefficients side by side: (S, 6, 3, N).
-        powers = np.arange(6.0)
-        poly = np.zeros((len(h), 6, 3, n))
-        poly[:, :, 0] = coefficients
-        poly[:, :5, 1] = coefficients[:, 1:] * powers[1:, None]
-        poly[:, :4, 2] = coefficients[:, 2:] * (powers[2:] * powers[1:-1])[:, None]
-        self._poly = poly
-        # Jerk coefficients (S, 3, N): 6 c3 + 24 c4 tau + 60 c5 tau^2.
-        self._jerk_poly = coefficients[:, 3:] * (powers[3:] * powers[2:-1] * powers[1:-2])[:, None]
 
     @property
     def start_time(self) -> float:
@@ -293,8 +388,13 @@ class TrajectorySampler:
 
     @property
     def coefficients(self) -> np.ndarray:
-        """Read-only (segments, 6, N) ascending polynomial coefficients in tau [s]."""
-        return self._coefficients
+        """Read-only (segments, 6, N) ascending polynomial coefficients in tau [s] (a copy
+        of the prepared ones with segment 0 of this start state: O(points))."""
+        c = np.array(self._plan.coefficients)
+        if len(c):
+            c[0] = self._first[:, 0]
+        c.setflags(write=False)
+        return c
 
     @property
     def segment_start_times(self) -> np.ndarray:
@@ -314,7 +414,7 @@ class TrajectorySampler:
             return self._end_position.copy(), np.zeros(self._n), np.zeros(self._n)
         k = bisect_right(self._starts, t) - 1
         tau = t - self._starts[k]
-        c = self._poly[k]
+        c = self._poly[k] if k else self._first
         r = c[self._degree]
         for i in range(self._degree - 1, -1, -1):
             r = r * tau + c[i]
@@ -332,7 +432,7 @@ class TrajectorySampler:
             return np.zeros(self._n)
         k = bisect_right(self._starts, t) - 1
         tau = t - self._starts[k]
-        c = self._jerk_poly[k]
+        c = self._jerk_poly[k] if k else self._first_jerk
         return (c[2] * tau + c[1]) * tau + c[0]
 
     def sample_many(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -351,6 +451,7 @@ class TrajectorySampler:
             k = np.searchsorted(self._starts_array, t_in, side='right') - 1
             tau = (t_in - self._starts_array[k])[:, None, None]
             c = self._poly[k]                                  # (K_in, 6, 3, N)
+            c[k == 0] = self._first
             r = c[:, self._degree]
             for i in range(self._degree - 1, -1, -1):
                 r = r * tau + c[:, i]
