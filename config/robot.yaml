@@ -1,8 +1,10 @@
 # The reference robot (shared/robot-axis-data.md): a 165 kg-payload, 6-axis
 # articulated robot with elastic joints. ROS 2 parameter format; every node reads it.
 # SI units; link side unless named motor_*. Velocities and limits in rad, rad/s.
-# coulomb_friction (motor side, plant only) and position_limits are this project's
-# choices (not in the axis table): ~0.4 % of peak torque and typical ranges of the class.
+# coulomb_friction (motor side, plant only), position_limits and max_jerk are this project's
+# choices (not in the axis table): ~0.4 % of peak torque, typical ranges of the class, and a
+# jerk limit for accepted trajectories that the shipped references keep (the sec. 4.1 step
+# peaks at 250 rad/s^3 between its points, the sec. 4.2 path at 388 on axis 1).
 # link_inertia and inertia_range of axes 2-6 follow the rigid-body model urdf/fj165.urdf
 # (M_ii at pose iii; a range containing M_ii over the flange-down workspace at the rated
 # payload), not the data file: docs/robot_model.md, "Achieved inertias", says why.
@@ -22,6 +24,7 @@
       coulomb_friction: 0.3
       max_velocity: 1.919862  # 110 deg/s
       max_acceleration: 5.0
+      max_jerk: 500.0
       position_limits: [-3.141593, 3.141593]  # -180..180 deg
       encoder_bits: 20
     axis2:
@@ -37,6 +40,7 @@
       coulomb_friction: 0.4
       max_velocity: 1.745329  # 100 deg/s
       max_acceleration: 5.0
+      max_jerk: 500.0
       position_limits: [-1.047198, 1.326450]  # -60..76 deg
       encoder_bits: 20
     axis3:
@@ -52,6 +56,7 @@
       coulomb_friction: 0.2
       max_velocity: 1.745329  # 100 deg/s
       max_acceleration: 6.0
+      max_jerk: 500.0
       position_limits: [-3.054326, 1.221730]  # -175..70 deg
       encoder_bits: 20
     axis4:
@@ -67,6 +72,7 @@
       coulomb_friction: 0.08
       max_velocity: 3.141593  # 180 deg/s
       max_acceleration: 12.0
+      max_jerk: 500.0
       position_limits: [-5.235988, 5.235988]  # -300..300 deg
       encoder_bits: 20
     axis5:
@@ -82,6 +88,7 @@
       coulomb_friction: 0.08
       max_velocity: 3.141593  # 180 deg/s
       max_acceleration: 12.0
+      max_jerk: 500.0
       position_limits: [-2.181662, 2.181662]  # -125..125 deg
       encoder_bits: 20
     axis6:
@@ -97,5 +104,6 @@
       coulomb_friction: 0.04
       max_velocity: 4.537856  # 260 deg/s
       max_acceleration: 20.0
+      max_jerk: 500.0
       position_limits: [-6.108652, 6.108652]  # -350..350 deg
       encoder_bits: 20

@@ -59,6 +59,7 @@ class JointParams:
     coulomb_friction: float = 0.0  # motor-side Coulomb friction [N m] (plant only)
     max_velocity: float = math.radians(110.0)   # link side [rad/s]
     max_acceleration: float = 5.0                # link side [rad/s^2]
+    max_jerk: float = 500.0                      # link side [rad/s^3] (trajectory check)
     position_limits: tuple[float, float] = (-math.pi, math.pi)  # link side [rad]
     encoder_bits: int = 20       # motor encoder resolution per motor revolution
 
@@ -96,7 +97,7 @@ class JointParams:
 def validate_joint(p: JointParams) -> str:
     """Return why ``p`` is not a valid joint, or '' when it is."""
     for label in ('gear_ratio', 'motor_inertia', 'stiffness', 'link_inertia', 'torque_limit',
-                  'max_velocity', 'max_acceleration'):
+                  'max_velocity', 'max_acceleration', 'max_jerk'):
         value = getattr(p, label)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             return f'{label} must be a positive finite number, got {value!r}'

@@ -38,6 +38,7 @@ _JOINT_DOC = {
     'coulomb_friction': 'motor Coulomb friction [N m] (plant only)',
     'max_velocity': 'link velocity limit [rad/s]',
     'max_acceleration': 'link acceleration limit [rad/s^2]',
+    'max_jerk': 'link jerk limit [rad/s^3] of accepted trajectories (feasibility check)',
     'position_limits': '[low, high] link position limits [rad]; trajectories outside are rejected',
     'encoder_bits': 'motor encoder resolution [bits per motor revolution]',
 }
