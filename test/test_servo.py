@@ -166,11 +166,13 @@ def test_torque_is_finite_and_within_the_limit_on_a_violent_command():
     s = servo()
     plant = JointPlant(TWO.joints, CTRL.period)
     s.submit(TrajectoryPoints([0.01], [[3.0, -6.0]]), 0)
+    peak = 0.0
     for k in range(300):
         out, _ = s.on_encoder(k * MS, plant.measured_motor_angle, 0.0)
         assert np.all(np.isfinite(out.torque)) and np.all(np.abs(out.torque) <= s.limit)
+        peak = max(peak, np.abs(out.torque).max())
         plant.step(out.torque)
-    assert np.abs(out.torque).max() > 0
+    assert peak == pytest.approx(s.limit.max())    # saturated, never beyond
 
 
 def test_repeated_stamp_answers_again_without_stepping_and_older_is_dropped():
@@ -250,9 +252,10 @@ def test_server_gains_replace_the_own_schedule_and_redesign_the_moved_joints(sch
     assert s.design_ratio.tolist() == [2.0, 1.0] and s.counters['redesigns'] == 1
     np.testing.assert_array_equal(s.controller.k[0],
                                   design_joint(AXIS1.at_inertia(2.0), CTRL).feedback)
-    assert s.set_gains(GainUpdate(np.array([2.01, 1.0]), np.array([0.1, 0.2]))) == ''
+    assert s.set_gains(GainUpdate(np.array([1.99, 1.0]), np.array([0.1, 0.2]))) == ''
     assert s.design_ratio.tolist() == [2.0, 1.0] and s.counters['redesigns'] == 1  # < 2 %
-    assert 'positive' in s.set_gains(GainUpdate(np.array([0.0, 1.0]), np.array([0.1, 0.2])))
+    assert 'outside its inertia_range [0.2, 2]' in s.set_gains(
+        GainUpdate(np.array([0.0, 1.0]), np.array([0.1, 0.2])))
 
 
 def test_redesign_keeps_the_integral_torque():

@@ -55,8 +55,8 @@ import numpy as np
 from fj_control.core.joint_controller import JointController, JointDesign, design_joint
 from fj_control.core.params import ControllerParams, JointParams, RobotConfig
 from fj_control.core.schedule import GainSchedule
-from fj_control.core.trajectory import (TrajectoryError, TrajectoryPoints, TrajectorySampler,
-                                        validate_points)
+from fj_control.core.trajectory import (PreparedTrajectory, TrajectoryError, TrajectoryPoints,
+                                        TrajectorySampler)
 from fj_control.core.methods import SETUPS, MethodSetup
 
 NS_PER_S = 1_000_000_000
@@ -90,8 +90,26 @@ class ReferenceSample(NamedTuple):
 
 @dataclass(frozen=True)
 class _Pending:
-    points: TrajectoryPoints
+    plan: PreparedTrajectory
     start_ns: int | None      # None: start at the next tick
+
+
+def prepare_points(points: TrajectoryPoints, n: int,
+                   assumed_start=None) -> tuple[PreparedTrajectory | None, str]:
+    """``(plan, '')`` or ``(None, reason)``: the O(points) work on a trajectory, off the tick.
+
+    Validates ``points`` for ``n`` joints and builds the :class:`PreparedTrajectory`;
+    ``assumed_start`` (position, velocity) is the start state the clamped spline is solved
+    for (see ``TrajectoryHandler.predict_start``). Never raises on bad points.
+    """
+    try:
+        if points.positions.ndim == 2 and points.positions.shape[1] != n:
+            return None, (f'trajectory has {points.positions.shape[1]} joints, '
+                          f'controller has {n}')
+        position, velocity = assumed_start if assumed_start is not None else (None, None)
+        return PreparedTrajectory(points, position, velocity), ''
+    except (TrajectoryError, ValueError, TypeError) as exc:
+        return None, str(exc)
 
 
 class TrajectoryHandler:
@@ -122,6 +140,8 @@ class TrajectoryHandler:
         self._pending: _Pending | None = None
         self.last_tick_ns: int | None = None
         self.activation_errors: list[str] = []
+        self.replaced = 0           # pending trajectories overwritten by a later one
+        self.rebased = 0            # splines whose first segment was re-joined at activation
 
     # --- state ------------------------------------------------------------------------
 
@@ -167,16 +187,37 @@ class TrajectoryHandler:
 
     # --- commands -----------------------------------------------------------------------
 
-    def submit(self, points: TrajectoryPoints, start_ns: int = 0) -> str:
-        """Queue ``points`` to start at ``start_ns`` (0 = now); '' or why it was rejected.
+    def predict_start(self, start_ns: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
+        """The (position, velocity) a trajectory submitted now for ``start_ns`` would start
+        from, as far as known now (None before the first tick). Safe to call from another
+        thread: it reads a snapshot of immutable objects. Exact while holding, and for a
+        future ``start_ns`` over the active trajectory unless that one is replaced first.
+        """
+        active, origin, hold = self._active, self._active_start_ns, self._hold
+        tick = self.last_tick_ns
+        if hold is None:
+            return None
+        start = int(start_ns) or tick
+        if active is not None and start is not None:
+            p, v, _ = active.sample((start - origin) / NS_PER_S)
+            return p, v
+        return hold.copy(), np.zeros(self.n)
 
+    def submit(self, points: TrajectoryPoints | PreparedTrajectory, start_ns: int = 0) -> str:
+        """Queue a trajectory to start at ``start_ns`` (0 = now); '' or why it was rejected.
+
+        ``points`` is a :class:`PreparedTrajectory` (O(1) here: prepared off the tick by
+        :func:`prepare_points`) or :class:`TrajectoryPoints` (prepared here, O(points)).
         A rejected trajectory changes nothing.
         """
-        reason = validate_points(points)
-        if reason:
-            return reason
-        if points.positions.shape[1] != self.n:
-            return f'trajectory has {points.positions.shape[1]} joints, controller has {self.n}'
+        if isinstance(points, PreparedTrajectory):
+            plan = points
+            if plan.num_joints != self.n:
+                return f'trajectory has {plan.num_joints} joints, controller has {self.n}'
+        else:
+            plan, reason = prepare_points(points, self.n, self.predict_start(start_ns))
+            if reason:
+                return reason
         start_ns = int(start_ns)
         if start_ns < 0:
             return f'start stamp must be >= 0, got {start_ns} ns'
@@ -187,7 +228,9 @@ class TrajectoryHandler:
                 return (f'start stamp {start_ns / NS_PER_S:.9f} s is before the current time '
                         f'{self.last_tick_ns / NS_PER_S:.9f} s (use 0 to start now)')
             start = start_ns
-        self._pending = _Pending(points, start)
+        if self._pending is not None:
+            self.replaced += 1
+        self._pending = _Pending(plan, start)
         return ''
 
     def _state_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -206,9 +249,10 @@ class TrajectoryHandler:
             if t_ns >= start:
                 self._pending = None
                 p, v, a = self._state_at(start)
-                try:
-                    self._active = TrajectorySampler(pending.points, 0.0, p, v, a)
+                try:    # O(1): the plan was prepared off the tick
+                    self._active = TrajectorySampler.from_prepared(pending.plan, 0.0, p, v, a)
                     self._active_start_ns = start
+                    self.rebased += self._active.rebased
                 except TrajectoryError as exc:   # validated on submit; kept for safety
                     self.activation_errors.append(str(exc))
         self.last_tick_ns = t_ns
@@ -423,6 +467,9 @@ class ServoSettings:
     robust_gain_override: tuple[float, ...] = ()   # () none, (k,) every joint, or N values
     redesign_threshold: float = 0.02  # relative inertia-ratio change that triggers a redesign
     watchdog_periods: int = 50       # encoder silence [periods of steady time] before fault
+    encoder_velocity_margin: float = 1.5   # plausible jump: margin x max_velocity x dt (+4 counts)
+    encoder_limit_margin: float = 0.1      # plausible angle: position_limits +- this [rad link]
+    future_stamp_tolerance: float = 0.25   # an encoder stamp this far ahead of the clock [s]
 
     @classmethod
     def from_controller(cls, controller: ControllerParams, **changes) -> 'ServoSettings':
@@ -444,6 +491,11 @@ def validate_settings(s: ServoSettings, n: int) -> str:
         return f'redesign_threshold must be in [0, 1), got {s.redesign_threshold!r}'
     if not (isinstance(s.watchdog_periods, int) and s.watchdog_periods >= 1):
         return f'watchdog_periods must be an integer >= 1, got {s.watchdog_periods!r}'
+    for label, low in (('encoder_velocity_margin', 1.0), ('encoder_limit_margin', 0.0),
+                       ('future_stamp_tolerance', 0.0)):
+        value = getattr(s, label)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= low):
+            return f'{label} must be finite and >= {low:g}, got {value!r}'
     return ''
 
 
@@ -506,6 +558,10 @@ class Servo:
         self.settings = settings
         self.r = np.array([j.gear_ratio for j in self.joints])
         self.limit = np.array([j.torque_limit for j in self.joints])
+        self.position_limits = np.array([j.position_limits for j in self.joints], dtype=float)
+        self.inertia_range = np.array([j.inertia_range for j in self.joints], dtype=float)
+        self._max_velocity = np.array([j.max_velocity for j in self.joints])
+        self._counts = 4.0 * np.array([j.encoder_step for j in self.joints])
         self._design_cache: dict[tuple, JointDesign] = {}
         self.design_ratio = np.ones(self.n)
         self.controller = self._new_controller(self.design_ratio, settings.mode)
@@ -519,8 +575,9 @@ class Servo:
         self._received: tuple[float, np.ndarray] | None = None   # steady time, angle
         self.last_stamp_ns: int | None = None
         self._last: TickOutput | None = None
-        self.counters = dict(ticks=0, dropped=0, stale=0, repeated=0, redesigns=0,
-                             rejected_trajectories=0)
+        self.counters = dict(ticks=0, dropped=0, stale=0, repeated=0, future_stamps=0,
+                             implausible_encoders=0, redesigns=0, rejected_trajectories=0,
+                             rejected_gains=0, rejected_resets=0)
         self._ensure_schedules(settings)
         self._apply_mode()
 
@@ -601,28 +658,76 @@ class Servo:
         self.design_ratio = np.asarray(ratio, dtype=float).copy()
         self.counters['redesigns'] += 1
 
-    def set_gains(self, update: GainUpdate) -> str:
-        """Take gains from the gain server; redesign joints whose ratio moved; '' or why not."""
-        arrays = {'inertia_ratio': update.inertia_ratio, 'robust_gain_k': update.robust_gain_k}
-        if update.robust_gain_k_ff is not None:
-            arrays['robust_gain_k_ff'] = update.robust_gain_k_ff
-        for label, values in arrays.items():
-            values = np.asarray(values, dtype=float)
-            if values.shape != (self.n,) or not np.all(np.isfinite(values)):
-                return f'{label} must be {self.n} finite values, got {values!r}'
-            if label == 'inertia_ratio' and np.any(values <= 0):
-                return f'inertia_ratio must be positive, got {values!r}'
-            if np.any(values < 0):
-                return f'{label} must be >= 0, got {values!r}'
-        ratio = np.array(update.inertia_ratio, dtype=float)
-        self.gains = GainUpdate(ratio, np.array(update.robust_gain_k, dtype=float),
-                                None if update.robust_gain_k_ff is None
-                                else np.array(update.robust_gain_k_ff, dtype=float))
-        moved = np.abs(ratio / self.design_ratio - 1.0) > self.settings.redesign_threshold
-        if moved.any():
-            self._redesign(np.where(moved, ratio, self.design_ratio))
-        self._apply_mode()
+    def check_gains(self, update: GainUpdate) -> str:
+        """'' if ``update`` may be applied, else why not; never raises (pure, any thread).
+
+        Every array must be N finite values, gains >= 0, and each inertia ratio inside its
+        joint's ``inertia_range`` (inclusive): a ratio outside is rejected, not clamped
+        (the gain server or the pose estimate is wrong; designing for it would be a guess).
+        """
+        try:
+            arrays = {'inertia_ratio': update.inertia_ratio,
+                      'robust_gain_k': update.robust_gain_k}
+            if update.robust_gain_k_ff is not None:
+                arrays['robust_gain_k_ff'] = update.robust_gain_k_ff
+            for label, values in arrays.items():
+                values = np.asarray(values, dtype=float)
+                if values.shape != (self.n,) or not np.all(np.isfinite(values)):
+                    return f'{label} must be {self.n} finite values, got {values!r}'
+                if np.any(values < 0):
+                    return f'{label} must be >= 0, got {values!r}'
+            ratio = np.asarray(update.inertia_ratio, dtype=float)
+            low, high = self.inertia_range[:, 0], self.inertia_range[:, 1]
+            outside = (ratio < low) | (ratio > high)
+            if outside.any():
+                i = int(np.argmax(outside))
+                return (f'inertia_ratio {ratio[i]!r} of joint {self.names[i]} outside its '
+                        f'inertia_range [{low[i]:g}, {high[i]:g}]')
+        except Exception as exc:  # noqa: BLE001 - a malformed update is a rejection
+            return f'malformed gains: {type(exc).__name__}: {exc}'
         return ''
+
+    def prepare_gains(self, update: GainUpdate) -> str:
+        """Check ``update`` and design, off the tick, every joint :meth:`set_gains` will
+        redesign (into the design cache, so the swap on the tick is cheap); '' or why not.
+        Catches every exception of the design (it becomes the reason)."""
+        reason = self.check_gains(update)
+        if reason:
+            return reason
+        disturbance = bool(MODES[self.settings.mode].feedforward)
+        try:
+            for joint, rho in zip(self.joints, np.asarray(update.inertia_ratio, dtype=float)):
+                self._design(joint, float(rho), disturbance)
+        except Exception as exc:  # noqa: BLE001 - e.g. pole placement failing
+            return f'redesign failed: {type(exc).__name__}: {exc}'
+        return ''
+
+    def set_gains(self, update: GainUpdate) -> str:
+        """Take gains from the gain server; redesign joints whose ratio moved; '' or why not.
+
+        A rejected update (see :meth:`check_gains`, or any exception of the redesign)
+        changes nothing and is counted.
+        """
+        reason = self.check_gains(update)
+        if not reason:
+            ratio = np.array(update.inertia_ratio, dtype=float)
+            gains = GainUpdate(ratio, np.array(update.robust_gain_k, dtype=float),
+                               None if update.robust_gain_k_ff is None
+                               else np.array(update.robust_gain_k_ff, dtype=float))
+            moved = np.abs(ratio / self.design_ratio - 1.0) > self.settings.redesign_threshold
+            old = (self.gains, self.controller, self.design_ratio, self.counters['redesigns'])
+            try:
+                self.gains = gains
+                if moved.any():
+                    self._redesign(np.where(moved, ratio, self.design_ratio))
+                self._apply_mode()
+            except Exception as exc:  # noqa: BLE001 - all or nothing
+                self.gains, self.controller, self.design_ratio, self.counters['redesigns'] = old
+                self._apply_mode()
+                reason = f'redesign failed: {type(exc).__name__}: {exc}'
+        if reason:
+            self.counters['rejected_gains'] += 1
+        return reason
 
     def _prepare(self, changes: Mapping[str, Any]) -> tuple[ServoSettings | None, str]:
         try:
@@ -696,19 +801,28 @@ class Servo:
     def reset(self, now: float) -> tuple[bool, str]:
         """The reset service: leave a fault and hold at the measured position.
 
-        Needs a well-formed encoder message within the watchdog timeout. The tick time
+        Needs a well-formed encoder message within the watchdog timeout whose hold position
+        lies inside the joint limits (else refused, counted, nothing changes). The tick time
         base restarts too, so a restarted plant (stamps from 0 again) is followed.
         """
         if self._received is None:
             return False, 'no encoder message received yet'
         seen, angle = self._received
-        reason = self.watchdog.reset(now, seen)
+        hold = self._hold_position(angle)
+        low, high = self.position_limits[:, 0], self.position_limits[:, 1]
+        outside = ~((hold >= low) & (hold <= high))
+        if outside.any():
+            i = int(np.argmax(outside))
+            reason = (f'hold position {hold[i]!r} rad of joint {self.names[i]} outside its '
+                      f'limits [{low[i]:g}, {high[i]:g}]')
+        else:
+            reason = self.watchdog.reset(now, seen)
         if reason:
+            self.counters['rejected_resets'] += 1
             return False, reason
         self.measured = angle.copy()
         self.controller.reset(self.measured)
         self.controller.fault[:] = False
-        hold = self._hold_position(self.measured)
         self.reference.reset(hold)
         self.reference.last_tick_ns = None
         self.last_stamp_ns = None
@@ -751,19 +865,58 @@ class Servo:
             state[:, i] = column
         return state
 
-    def on_encoder(self, stamp_ns: int, motor_angle, now: float) -> tuple[TickOutput | None, str]:
+    def _implausible(self, angle: np.ndarray, stamp_ns: int, last: int | None) -> str:
+        """Why the sample ``angle`` cannot be a real encoder reading, or ''.
+
+        Outside the joint's ``position_limits`` widened by ``encoder_limit_margin`` (link
+        side, ``angle / r``), or moved since the last tick further than
+        ``encoder_velocity_margin * max_velocity * dt`` (link side, ``dt`` the stamp
+        difference) plus four encoder counts.
+        """
+        s = self.settings
+        link = angle / self.r
+        low = self.position_limits[:, 0] - s.encoder_limit_margin
+        high = self.position_limits[:, 1] + s.encoder_limit_margin
+        outside = ~((link >= low) & (link <= high))
+        if outside.any():
+            i = int(np.argmax(outside))
+            return (f'encoder of joint {self.names[i]} reads {link[i]!r} rad (link side), '
+                    f'outside its limits [{low[i]:g}, {high[i]:g}] incl. the margin')
+        if last is not None and self.measured is not None:
+            dt = (stamp_ns - last) / NS_PER_S
+            allowed = s.encoder_velocity_margin * self._max_velocity * self.r * dt + self._counts
+            jump = np.abs(angle - self.measured)
+            over = jump > allowed
+            if over.any():
+                i = int(np.argmax(over))
+                return (f'encoder of joint {self.names[i]} jumped {jump[i] / self.r[i]!r} rad '
+                        f'(link side) in {dt:.6f} s, more than the velocity limit allows '
+                        f'({allowed[i] / self.r[i]:.6g} rad)')
+        return ''
+
+    def on_encoder(self, stamp_ns: int, motor_angle, now: float,
+                   clock_ns: int | None = None) -> tuple[TickOutput | None, str]:
         """One control step for the encoder sample ``motor_angle`` (N,) stamped ``stamp_ns``.
 
         Returns ``(output, '')``, or ``(None, reason)`` for a dropped message (non-finite or
-        wrong shape, or older than the last tick). A repeated stamp returns the previous
-        answer (lockstep resend) without stepping. In the fault state the answer is zero
-        torque. The torque is never NaN and never beyond the limit.
+        wrong shape, older than the last tick, or stamped more than
+        ``future_stamp_tolerance`` after ``clock_ns``, the node's clock, when given: such a
+        stamp never becomes the last tick). A repeated stamp returns the previous answer
+        (lockstep resend) without stepping. An implausible sample (:meth:`_implausible`)
+        trips the fault. In the fault state the answer is zero torque. The torque is never
+        NaN and never beyond the limit.
         """
         stamp_ns = int(stamp_ns)
         angle = np.asarray(motor_angle, dtype=float)
         if angle.shape != (self.n,) or not _all_finite(angle):
             self.counters['dropped'] += 1
             return None, f'encoder sample must be {self.n} finite angles, got {angle!r}'
+        if clock_ns is not None and \
+                stamp_ns - clock_ns > self.settings.future_stamp_tolerance * NS_PER_S:
+            self.counters['future_stamps'] += 1
+            return None, (f'encoder stamp {stamp_ns / NS_PER_S:.9f} s is '
+                          f'{(stamp_ns - clock_ns) / NS_PER_S:.3f} s ahead of the clock '
+                          f'(tolerance {self.settings.future_stamp_tolerance:g} s)')
         self._received = (float(now), angle.copy())
         last = self.last_stamp_ns
         if last is not None and stamp_ns < last:
@@ -773,31 +926,39 @@ class Servo:
         if last is not None and stamp_ns == last and self._last is not None:
             self.counters['repeated'] += 1
             return dataclasses.replace(self._last, repeated=True), ''
+        if not self.faulted:
+            reason = self._implausible(angle, stamp_ns, last)
+            if reason:
+                self.counters['implausible_encoders'] += 1
+                self.watchdog.trip(reason)
+        if self.faulted:
+            self.measured = angle.copy()
+            self.last_stamp_ns = stamp_ns
+            self.counters['ticks'] += 1
+            self._last = self.zero_output(stamp_ns)
+            return self._last, ''
         if self.measured is None:          # first tick: start at rest, hold here
             self.controller.reset(angle)
             self.reference.reset(self._hold_position(angle), keep_pending=True)
         self.measured = angle.copy()
         self.last_stamp_ns = stamp_ns
         self.counters['ticks'] += 1
-        if self.faulted:
-            out = self.zero_output(stamp_ns)
-        else:
-            # the reference at the time this tick's torque acts
-            ref = self.reference.sample(stamp_ns + self.transport_delay * self.period_ns)
-            if self.gravity is None:
-                raw = self.controller.step(angle, ref.position, ref.velocity,
-                                           ref.acceleration, ref.jerk)
-            else:    # as path_experiment's gravity='drive': the total is limited, and the
-                # observer and anti-windup see the controller's share of what was applied
-                g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
-                                           ref.jerk)
-                raw = self.controller.step(angle, g.position, g.velocity, g.acceleration,
-                                           g.jerk, torque_offset=g.torque)
-            torque, bad = sanitise_torque(raw, self.limit)
-            if bad.any() or self.controller.fault.any():
-                joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]
-                self.watchdog.trip(f'non-finite controller output for joints {joints}')
-                torque = np.zeros(self.n)
-            out = TickOutput(stamp_ns, torque, self._state(torque, ref))
+        # the reference at the time this tick's torque acts
+        ref = self.reference.sample(stamp_ns + self.transport_delay * self.period_ns)
+        if self.gravity is None:
+            raw = self.controller.step(angle, ref.position, ref.velocity,
+                                       ref.acceleration, ref.jerk)
+        else:    # as path_experiment's gravity='drive': the total is limited, and the
+            # observer and anti-windup see the controller's share of what was applied
+            g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
+                                       ref.jerk)
+            raw = self.controller.step(angle, g.position, g.velocity, g.acceleration,
+                                       g.jerk, torque_offset=g.torque)
+        torque, bad = sanitise_torque(raw, self.limit)
+        if bad.any() or self.controller.fault.any():
+            joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]
+            self.watchdog.trip(f'non-finite controller output for joints {joints}')
+            torque = np.zeros(self.n)
+        out = TickOutput(stamp_ns, torque, self._state(torque, ref))
         self._last = out
         return out, ''
