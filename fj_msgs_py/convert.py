@@ -28,6 +28,7 @@ import array
 import functools
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
@@ -281,54 +282,63 @@ def _stack(points, attribute: str, m: int, n: int, index: np.ndarray) -> np.ndar
     return np.frombuffer(raw, dtype=np.float64).reshape(m, n)[:, index]
 
 
-def parse_trajectory_arrays(msg: JointTrajectory, joint_names) -> tuple:
-    """``(ParsedTrajectory, '')`` or ``(None, reason)``: structure, finiteness and timing.
+_POINT_FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
 
-    Shared by ``trajectory_to_points`` and ``fj_msgs_py.validate``; it checks
-    everything except the joint limits. Every configured joint must be named
-    exactly once and no other (no partial trajectories, see validate.py).
-    """
-    configured = as_name_index(joint_names).names
-    names = list(msg.joint_names)
-    points = msg.points
+
+def check_trajectory_names(names: Sequence[str], configured: Sequence[str]) -> str:
+    """'' if ``names`` are exactly the ``configured`` joints once each (any order); O(names)."""
     if not names:
-        return None, 'empty trajectory: no joint_names'
-    if not points:
-        return None, 'empty trajectory: no points'
-    if len(set(names)) != len(names):
-        duplicates = sorted({name for name in names if names.count(name) > 1})
-        return None, f'duplicate joint names {duplicates}'
-    unknown = [name for name in names if name not in configured]
+        return 'empty trajectory: no joint_names'
+    counts = Counter(names)
+    if len(counts) != len(names):
+        return f'duplicate joint names {sorted(n for n, c in counts.items() if c > 1)}'
+    known = set(configured)
+    unknown = [name for name in names if name not in known]
     if unknown:
-        return None, f'unknown joint names {unknown} (configured: {list(configured)})'
-    missing = [name for name in configured if name not in names]
+        return f'unknown joint names {unknown} (configured: {list(configured)})'
+    missing = [name for name in configured if name not in counts]
     if missing:
-        return None, (f'missing joints {missing}: every configured joint must be in the '
-                      f'trajectory (configured: {list(configured)})')
-    n, m = len(names), len(points)
-    column = {name: i for i, name in enumerate(names)}
-    index = np.array([column[name] for name in configured], dtype=np.intp)
-    has = {label: len(getattr(points[0], label)) != 0
-           for label in ('velocities', 'accelerations', 'effort')}
-    times_ns = np.empty(m, dtype=np.int64)
-    for k, point in enumerate(points):
-        if len(point.positions) != n:
-            return None, f'point {k}: {len(point.positions)} positions for {n} joint_names'
-        for label, present in has.items():
-            size = len(getattr(point, label))
-            if present and size == 0:
-                return None, f'point {k}: {label} missing though point 0 has them'
-            if not present and size != 0:
-                return None, f'point {k}: {label} given though point 0 has none'
-            if present and size != n:
-                return None, f'point {k}: {size} {label} for {n} joint_names'
-        t = point.time_from_start
-        if not 0 <= t.nanosec < NS_PER_S:
-            return None, f'point {k}: time_from_start nanosec {t.nanosec} not in [0, 1e9)'
-        times_ns[k] = t.sec * NS_PER_S + t.nanosec
-    arrays = {'positions': _stack(points, 'positions', m, n, index)}
-    for label, present in has.items():
-        arrays[label] = _stack(points, label, m, n, index) if present else None
+        return (f'missing joints {missing}: every configured joint must be in the '
+                f'trajectory (configured: {list(configured)})')
+    return ''
+
+
+def check_point_layout(n: int, sizes: np.ndarray, nanosec: np.ndarray) -> str:
+    """'' if every point has ``n`` positions and each optional field empty in every point or
+    ``n`` long in every point (as point 0), and ``time_from_start.nanosec`` in [0, 1e9).
+
+    ``sizes`` (M, 4): lengths of positions, velocities, accelerations, effort per point;
+    ``nanosec`` (M,). Vectorised; the reason names the first bad point and its first fault.
+    """
+    present = sizes[0] != 0
+    checks = [(sizes[:, 0] != n, lambda k: f'point {k}: {sizes[k, 0]} positions for {n} '
+                                           f'joint_names')]
+    for j, label in enumerate(_POINT_FIELDS[1:], start=1):
+        column = sizes[:, j]
+        if present[j]:
+            checks.append((column == 0, lambda k, label=label:
+                           f'point {k}: {label} missing though point 0 has them'))
+            checks.append((column != n, lambda k, label=label, j=j:
+                           f'point {k}: {sizes[k, j]} {label} for {n} joint_names'))
+        else:
+            checks.append((column != 0, lambda k, label=label:
+                           f'point {k}: {label} given though point 0 has none'))
+    checks.append(((nanosec < 0) | (nanosec >= NS_PER_S), lambda k:
+                   f'point {k}: time_from_start nanosec {nanosec[k]} not in [0, 1e9)'))
+    bad = np.zeros(len(sizes), dtype=bool)
+    for flags, _ in checks:
+        bad |= flags
+    if not bad.any():
+        return ''
+    k = int(np.argmax(bad))
+    return next(reason(k) for flags, reason in checks if flags[k])
+
+
+def finish_trajectory(configured: Sequence[str], index: np.ndarray, times_ns: np.ndarray,
+                      arrays: Mapping[str, np.ndarray | None], stamp_sec: int,
+                      stamp_nanosec: int) -> tuple:
+    """``(ParsedTrajectory, '')`` or ``(None, reason)`` from stacked arrays (M, N) in the
+    configured order: finiteness, time order and the header stamp."""
     for label, values in arrays.items():
         if values is not None and not np.isfinite(values).all():
             k, i = np.argwhere(~np.isfinite(values))[0]
@@ -343,14 +353,49 @@ def parse_trajectory_arrays(msg: JointTrajectory, joint_names) -> tuple:
         return None, (f'point {k}: time_from_start {times_ns[k] / NS_PER_S} s is not after '
                       f'point {k - 1} ({times_ns[k - 1] / NS_PER_S} s); times must strictly '
                       f'increase')
-    start_ns = stamp_to_ns(msg.header.stamp)
-    if start_ns < 0 or not 0 <= msg.header.stamp.nanosec < NS_PER_S:
-        return None, f'negative or malformed header.stamp ({msg.header.stamp})'
+    start_ns = stamp_sec * NS_PER_S + stamp_nanosec
+    if start_ns < 0 or not 0 <= stamp_nanosec < NS_PER_S:
+        return None, (f'negative or malformed header.stamp (sec={stamp_sec}, '
+                      f'nanosec={stamp_nanosec})')
     parsed = ParsedTrajectory(
         names_order_index=_frozen(index), times=_frozen(times_ns / NS_PER_S),
         positions=_frozen(arrays['positions']), velocities=_frozen(arrays['velocities']),
         accelerations=_frozen(arrays['accelerations']), start_time_ns=int(start_ns))
     return parsed, ''
+
+
+def parse_trajectory_arrays(msg: JointTrajectory, joint_names) -> tuple:
+    """``(ParsedTrajectory, '')`` or ``(None, reason)``: structure, finiteness and timing.
+
+    Shared by ``trajectory_to_points`` and ``fj_msgs_py.validate``; it checks
+    everything except the joint limits. Every configured joint must be named
+    exactly once and no other (no partial trajectories, see validate.py). O(names +
+    points); the serialized form has the same checks in ``fj_msgs_py.cdr``.
+    """
+    configured = as_name_index(joint_names).names
+    names = list(msg.joint_names)
+    points = msg.points
+    if not names:
+        return None, 'empty trajectory: no joint_names'
+    if not points:
+        return None, 'empty trajectory: no points'
+    reason = check_trajectory_names(names, configured)
+    if reason:
+        return None, reason
+    n, m = len(names), len(points)
+    column = {name: i for i, name in enumerate(names)}
+    index = np.array([column[name] for name in configured], dtype=np.intp)
+    sizes = np.array([[len(p.positions), len(p.velocities), len(p.accelerations), len(p.effort)]
+                      for p in points], dtype=np.int64).reshape(m, 4)
+    seconds = np.array([p.time_from_start.sec for p in points], dtype=np.int64)
+    nanosec = np.array([p.time_from_start.nanosec for p in points], dtype=np.int64)
+    reason = check_point_layout(n, sizes, nanosec)
+    if reason:
+        return None, reason
+    arrays = {label: (_stack(points, label, m, n, index) if j == 0 or sizes[0, j] else None)
+              for j, label in enumerate(_POINT_FIELDS)}
+    return finish_trajectory(configured, index, seconds * NS_PER_S + nanosec, arrays,
+                             msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
 def trajectory_to_points(msg: JointTrajectory, joint_names) -> ParsedTrajectory:

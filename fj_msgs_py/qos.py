@@ -21,13 +21,16 @@ late-joining controller must not act on an old encoder reading.
 """
 
 TRAJECTORY = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
+    history=HistoryPolicy.KEEP_LAST, depth=100,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-"""Trajectory commands: reliable keep-last 10, volatile.
+"""Trajectory commands: reliable keep-last 100, volatile.
 
-A command must not be lost, and a short burst of commands is queued, not
-dropped. Volatile on purpose: a restarted controller must not replay a
-trajectory that was sent to its predecessor.
+A command must not be lost, and a burst of commands is queued, not dropped:
+with depth 10 a burst of 201 messages in 18 ms kept one valid trajectory of
+five (issue 11). The controller's callback only hands the serialized message
+to its preparation queue, so the reader drains fast; 100 is the issue's bound.
+Volatile on purpose: a restarted controller must not replay a trajectory that
+was sent to its predecessor.
 """
 
 LATCHED = QoSProfile(

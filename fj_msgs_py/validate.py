@@ -53,13 +53,21 @@ def parse_trajectory(msg: JointTrajectory, joint_names,
         return None, f'malformed trajectory message: {type(exc).__name__}: {exc}'
     if reason:
         return None, reason
+    reason = check_limits(parsed, names, limits)
+    return (None, reason) if reason else (parsed, '')
+
+
+def check_limits(parsed: ParsedTrajectory, joint_names, position_limits) -> str:
+    """'' if every position target of ``parsed`` is inside its joint's limits (inclusive)."""
+    names = as_name_index(joint_names)
+    limits = _limits(position_limits, len(names))
     low, high = limits[:, 0], limits[:, 1]
     outside = (parsed.positions < low) | (parsed.positions > high)
     if outside.any():
         k, i = np.argwhere(outside)[0]
-        return None, (f'point {k}: joint {names.names[i]} position {parsed.positions[k, i]} '
-                      f'outside its limits [{low[i]}, {high[i]}]')
-    return parsed, ''
+        return (f'point {k}: joint {names.names[i]} position {parsed.positions[k, i]} '
+                f'outside its limits [{low[i]}, {high[i]}]')
+    return ''
 
 
 def validate_trajectory(msg: JointTrajectory, joint_names, position_limits) -> str:

@@ -433,7 +433,7 @@ def test_qos_profiles():
     assert qos.CONTROL_STREAM.reliability == ReliabilityPolicy.RELIABLE
     assert qos.CONTROL_STREAM.depth == 1
     assert qos.CONTROL_STREAM.durability == DurabilityPolicy.VOLATILE
-    assert (qos.TRAJECTORY.reliability, qos.TRAJECTORY.depth) == (ReliabilityPolicy.RELIABLE, 10)
+    assert (qos.TRAJECTORY.reliability, qos.TRAJECTORY.depth) == (ReliabilityPolicy.RELIABLE, 100)
     assert qos.LATCHED.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.LATCHED.depth == 1
     assert qos.CLOCK.reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos.CLOCK_PUBLISHER.reliability == ReliabilityPolicy.RELIABLE

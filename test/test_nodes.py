@@ -211,14 +211,15 @@ def test_future_start_and_replacement_through_the_topic(ros):
     drive = Drive(ros, probe, ctrl)
     t0 = S
     drive.tick(t0)
-    drive.send(move(goal=(0.1, 0.0), duration=0.02, start_ns=t0 + 5 * MS), accepted=True)
+    # small, slow moves: the controller checks dynamic feasibility (0.1 rad in 20 ms is not)
+    drive.send(move(goal=(0.001, 0.0), duration=0.5, start_ns=t0 + 5 * MS), accepted=True)
     refs = []
     for k in range(1, 11):
         drive.tick(t0 + k * MS)
         refs.append(drive.reference()[0])
     assert refs[:5] == [0.0] * 5 and refs[5] > 0.0        # holds until its stamp, then moves
     state = ctrl.servo.reference.sampler.sample(5e-3)     # A's state at the last tick
-    drive.send(move(goal=(-0.1, 0.0), duration=0.05), accepted=True)   # stamp 0: now
+    drive.send(move(goal=(-0.001, 0.0), duration=0.5), accepted=True)   # stamp 0: now
     drive.tick(t0 + 11 * MS)
     new = ctrl.servo.reference.sampler
     np.testing.assert_allclose(new.sample(0.0), state, atol=1e-15)  # starts from A's state

@@ -187,8 +187,9 @@ class TrajectoryHandler:
 
     # --- commands -----------------------------------------------------------------------
 
-    def predict_start(self, start_ns: int = 0) -> tuple[np.ndarray, np.ndarray] | None:
-        """The (position, velocity) a trajectory submitted now for ``start_ns`` would start
+    def predict_start(self, start_ns: int = 0) -> tuple[np.ndarray, np.ndarray,
+                                                         np.ndarray] | None:
+        """The (position, velocity, acceleration) a trajectory submitted now for ``start_ns`` would start
         from, as far as known now (None before the first tick). Safe to call from another
         thread: it reads a snapshot of immutable objects. Exact while holding, and for a
         future ``start_ns`` over the active trajectory unless that one is replaced first.
@@ -199,9 +200,8 @@ class TrajectoryHandler:
             return None
         start = int(start_ns) or tick
         if active is not None and start is not None:
-            p, v, _ = active.sample((start - origin) / NS_PER_S)
-            return p, v
-        return hold.copy(), np.zeros(self.n)
+            return active.sample((start - origin) / NS_PER_S)
+        return hold.copy(), np.zeros(self.n), np.zeros(self.n)
 
     def submit(self, points: TrajectoryPoints | PreparedTrajectory, start_ns: int = 0) -> str:
         """Queue a trajectory to start at ``start_ns`` (0 = now); '' or why it was rejected.
@@ -215,7 +215,8 @@ class TrajectoryHandler:
             if plan.num_joints != self.n:
                 return f'trajectory has {plan.num_joints} joints, controller has {self.n}'
         else:
-            plan, reason = prepare_points(points, self.n, self.predict_start(start_ns))
+            guess = self.predict_start(start_ns)
+            plan, reason = prepare_points(points, self.n, None if guess is None else guess[:2])
             if reason:
                 return reason
         start_ns = int(start_ns)

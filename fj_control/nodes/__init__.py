@@ -238,23 +238,64 @@ def spin_until_stopped(stop: threading.Event, *nodes: Node, executor=None) -> No
         executor.shutdown(timeout_sec=1.0)
 
 
+def parameter_files(args) -> list[str]:
+    """The ``--params-file`` paths in a ROS argument list."""
+    args = list(args or ())
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == '--params-file']
+
+
+def startup_error(node_name: str, exc: BaseException, args) -> str:
+    """One line for a failed start: the node, the parameter files, the reason (flattened)."""
+    reason = ' '.join(str(exc).split()) or type(exc).__name__
+    files = parameter_files(args)
+    where = f' (parameter file {", ".join(files)})' if files else ''
+    return f'{node_name}: start-up failed{where}: {type(exc).__name__}: {reason}'
+
+
+def _fail_startup(node_name: str, exc: BaseException, args, debug: bool) -> None:
+    import sys
+    import traceback
+    if debug:
+        traceback.print_exception(exc)
+    print(startup_error(node_name, exc, args), file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
 def run_node(node_class, args=None, events: bool = False) -> None:
     """The Jazzy ``main()`` idiom for one node, with the signal handling of this module.
 
-    ``rclpy.init``; build the node (on failure shut down and re-raise, never destroying a
-    node that was not made); spin until SIGINT/SIGTERM or shutdown; ``finally``
+    ``rclpy.init``; build the node; spin until SIGINT/SIGTERM or shutdown; ``finally``
+    the node's ``safe_stop()`` if it has one (the controller: zero torque), then
     ``destroy_node`` and ``try_shutdown``. ``events`` spins an EventsExecutor (the 1 kHz
     nodes: about half the CPU of the SingleThreadedExecutor and far fewer late periods,
     bench/RESULTS.md; spun by ``spin_once`` with a timeout, which idles at ~2 % where its
     blocking ``spin()`` keeps a core busy).
+
+    A failed start (bad parameter file, value or robot: rclpy.init or the node's
+    constructor raising) prints one line naming the node, the parameter file(s) and the
+    reason, and exits with status 2; ``--debug`` (removed before rclpy sees the arguments)
+    prints the traceback too. An uncaught exception while spinning still runs
+    ``safe_stop`` before it propagates.
     """
+    import sys
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
+    argv = list(sys.argv if args is None else args)
+    debug = '--debug' in argv
+    argv = [a for a in argv if a != '--debug']
+    name = getattr(node_class, 'NODE_NAME', node_class.__name__)
     stop = stop_on_signals()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - e.g. an unreadable parameter file
+        _fail_startup(name, exc, argv, debug)
     try:
         node = node_class()
+    except Exception as exc:  # noqa: BLE001 - a bad parameter: one line, rc 2
+        rclpy.try_shutdown()
+        _fail_startup(name, exc, argv, debug)
     except BaseException:
         rclpy.try_shutdown()
         raise
@@ -267,5 +308,11 @@ def run_node(node_class, args=None, events: bool = False) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        safe_stop = getattr(node, 'safe_stop', None)
+        if safe_stop is not None:
+            try:
+                safe_stop()
+            except Exception as exc:  # noqa: BLE001 - never hide the original exit
+                print(f'{name}: safe_stop failed: {exc}', file=sys.stderr)
         node.destroy_node()
         rclpy.try_shutdown()

@@ -6,7 +6,12 @@ stream, stamped with the encoder stamp it answers), CONTROLLER_STATE (state),
 /diagnostics. Service ``~/reset`` (std_srvs/Trigger) leaves a fault and holds.
 
 All logic is in ``fj_control.core.servo.Servo``; this file converts messages to arrays
-and back. Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
+and back. Message work stays off the control tick (docs/safety.md): trajectories arrive
+serialized (``raw=True``) and are decoded (``fj_msgs_py.cdr``), validated and prepared
+(``PreparedTrajectory``) by a ``PreparationWorker`` thread, gains are coalesced and their
+redesigns computed there too; the executor thread only applies finished results (O(1),
+woken by a guard condition) and runs the encoder -> torque tick. On exit (SIGINT,
+SIGTERM, an uncaught exception) ``safe_stop`` publishes zero torque. Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
 ``gravity_feedforward``) add the gravity feedforward of ``fj_control.core.gravity``;
 ``transport_delay_periods`` 1 compensates drives that apply a torque one period late
 (CST over CAN). The watchdog timer runs on a steady clock (see the servo module: in lockstep
@@ -17,6 +22,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -27,7 +33,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from fj_control.core.servo import MODES, GainUpdate, Servo, ServoSettings, Watchdog
+from fj_control.core.preparation import TRAJECTORY, PreparationWorker
+from fj_control.core.servo import (MODES, GainUpdate, Servo, ServoSettings, Watchdog,
+                                   prepare_points)
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes import (LIVE_RANGES, declare_robot, declare_robot_model, descriptor,
                               run_node)
@@ -36,12 +44,24 @@ from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_s
                                 fill_labelled, joint_state_to_arrays, make_diagnostic,
                                 make_diagnostic_array, make_joint_state, msg_to_gains,
                                 stamp_to_ns)
-from fj_msgs_py.validate import parse_trajectory, validate_gains, validate_joint_state
+from fj_msgs_py.cdr import parse_trajectory_bytes
+from fj_msgs_py.validate import validate_gains, validate_joint_state
+
+try:    # issue 11 "dynamic feasibility": fj_control/core/feasibility.py (absent: no check)
+    from fj_control.core import feasibility
+except ImportError:
+    feasibility = None
 
 DIAGNOSTIC_NAME = 'fj_control: controller'
 _SETTINGS = {'mode': 'mode', 'controller.slope': 'slope', 'controller.ff_slope': 'ff_slope',
              'robust_gain_override': 'robust_gain_override',
-             'redesign_threshold': 'redesign_threshold', 'watchdog_periods': 'watchdog_periods'}
+             'redesign_threshold': 'redesign_threshold', 'watchdog_periods': 'watchdog_periods',
+             'encoder_velocity_margin': 'encoder_velocity_margin',
+             'encoder_limit_margin': 'encoder_limit_margin',
+             'future_stamp_tolerance': 'future_stamp_tolerance'}
+INFEASIBLE = ('reject', 'scale')
+#: Zero-torque messages ``safe_stop`` sends (each waited for up to 0.1 s to be acknowledged).
+ZERO_TORQUE_REPEATS = 3
 
 
 class ControllerNode(Node):
@@ -82,6 +102,32 @@ class ControllerNode(Node):
             'without gravity; an empty array cannot be passed as an override)',
             read_only=True)).value
         gravity_axes = gravity_axes if enabled else ()
+        plausible = ServoSettings()
+        margins = {}
+        for name, doc, low, high in (
+                ('encoder_velocity_margin', 'an encoder sample may move at most this x the '
+                 'joint max_velocity x the stamp difference (+4 counts); more trips the fault',
+                 1.0, 1000.0),
+                ('encoder_limit_margin', 'an encoder sample outside position_limits +- this '
+                 '[rad, link side] trips the fault', 0.0, 10.0),
+                ('future_stamp_tolerance', 'an encoder stamp more than this ahead of the '
+                 "node's clock [s] is dropped (and never becomes the last tick)", 0.0, 3600.0)):
+            margins[name] = self.declare_parameter(name, getattr(plausible, name), descriptor(
+                doc, low=low, high=high)).value
+        self._max_points = self.declare_parameter('max_trajectory_points', 50_000, descriptor(
+            'largest trajectory accepted [points] (a MoveIt plan has a few thousand; 50 s of '
+            '1 kHz dense points); larger ones are rejected before they are decoded',
+            read_only=True, low=1, high=10_000_000, integer=True)).value
+        self._infeasible = self.declare_parameter('infeasible', 'reject', descriptor(
+            'a dynamically infeasible trajectory: reject it, or scale (slow it down until '
+            'feasible)', read_only=True, constraints=f'one of {list(INFEASIBLE)}')).value
+        if self._infeasible not in INFEASIBLE:
+            raise ValueError(f"parameter 'infeasible' must be one of {list(INFEASIBLE)}, got "
+                             f'{self._infeasible!r}')
+        gains_interval = self.declare_parameter('gains_interval', 0.01, descriptor(
+            'shortest interval between two applied gains messages [s steady time]; newer '
+            'ones in between are coalesced (only the newest is applied)', read_only=True,
+            low=0.0, high=60.0)).value
         build_model = declare_robot_model(self)
         gravity = None
         if gravity_axes:
@@ -89,7 +135,7 @@ class ControllerNode(Node):
             gravity = GravityFeedforward(build_model(), self.robot.joints, tuple(gravity_axes))
         settings = ServoSettings.from_controller(
             self.robot.controller, mode=mode, robust_gain_override=tuple(override or ()),
-            redesign_threshold=threshold, watchdog_periods=periods)
+            redesign_threshold=threshold, watchdog_periods=periods, **margins)
         self.servo = Servo(self.robot, settings, gravity=gravity, transport_delay=delay)
 
         names = self.robot.names
@@ -99,6 +145,19 @@ class ControllerNode(Node):
         self._state_msg = controller_state_to_msg(names, np.zeros((n, 7)))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.last_rejection = ''
+        self.counters = dict(trajectories_too_large=0, trajectories_scaled=0,
+                             gains_rejected_early=0)
+        self._feasibility_limits = None
+        if feasibility is not None:
+            self._feasibility_limits = feasibility.FeasibilityLimits.from_robot(
+                self.robot, period=self.servo.period, torque_margin=0.9)
+        # bytes a trajectory of max_trajectory_points may take: 4 float64 fields + counts +
+        # time per point, names and header
+        self._max_bytes = self._max_points * (32 * n + 24) + 64 * n + 4096
+        self._worker_names = NameIndex(names)    # the worker's own (NameIndex caches)
+        self._handover = self.create_guard_condition(self._take_prepared)
+        self._worker = PreparationWorker(self._prepare_trajectory, self._prepare_gains,
+                                         self._handover.trigger, gains_interval=gains_interval)
 
         self._torque_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND,
                                                  qos.CONTROL_STREAM)
@@ -109,7 +168,7 @@ class ControllerNode(Node):
         self.create_subscription(JointState, topics.MOTOR_ENCODERS, self._on_encoders,
                                  qos.CONTROL_STREAM)
         self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
-                                 qos.TRAJECTORY)
+                                 qos.TRAJECTORY, raw=True)
         self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
                                  qos.LATCHED)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
@@ -152,7 +211,8 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
             return
         position, _, _ = joint_state_to_arrays(msg, self._names)
-        out, reason = self.servo.on_encoder(stamp_to_ns(msg.header.stamp), position, self._now())
+        out, reason = self.servo.on_encoder(stamp_to_ns(msg.header.stamp), position, self._now(),
+                                            self.get_clock().now().nanoseconds)
         if out is None:
             self.get_logger().warning(f'encoder message dropped: {reason}',
                                       throttle_duration_sec=1.0)
@@ -161,39 +221,130 @@ class ControllerNode(Node):
         if not out.repeated:
             self._state_pub.publish(fill_labelled(self._state_msg, out.state))
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        parsed, reason = parse_trajectory(msg, self._names, self._limits)
-        if not reason:
-            points = TrajectoryPoints(parsed.times, parsed.positions, parsed.velocities,
-                                      parsed.accelerations)
-            reason = self.servo.submit(points, parsed.start_time_ns)
+    def _on_trajectory(self, raw: bytes) -> None:
+        """Serialized trajectory: size check, then to the worker (no decoding here)."""
+        size = len(raw)
+        reason = ''
+        if size > self._max_bytes:
+            self.counters['trajectories_too_large'] += 1
+            reason = (f'{size} bytes, more than a trajectory of max_trajectory_points '
+                      f'{self._max_points} can take ({self._max_bytes} bytes)')
         else:
-            self.servo.reject()
+            reason = self._worker.submit_trajectory(raw, size)
         if reason:
-            self.last_rejection = reason
-            self.get_logger().warning(f'trajectory rejected: {reason}')
+            self._rejected(f'trajectory rejected: {reason}')
+
+    def _rejected(self, reason: str) -> None:
+        self.servo.reject()
+        self.last_rejection = reason
+        self.get_logger().warning(reason, throttle_duration_sec=0.2)
+
+    def _prepare_trajectory(self, raw: bytes) -> tuple:
+        """Worker thread: decode, validate, check feasibility, prepare; ``(job, reason)``."""
+        parsed, reason = parse_trajectory_bytes(raw, self._worker_names, self._limits,
+                                                self._max_points)
+        if reason:
+            return None, reason
+        points = TrajectoryPoints(parsed.times, parsed.positions, parsed.velocities,
+                                  parsed.accelerations)
+        start = self.servo.reference.predict_start(parsed.start_time_ns)   # a snapshot
+        note = ''
+        # --- dynamic feasibility of the interpolated reference (issue 11; the module is
+        # fj_control/core/feasibility.py; policy from the 'infeasible' parameter) ----------
+        if feasibility is not None:
+            zero = np.zeros(self.servo.n)
+            state = start if start is not None else (points.positions[0], zero, zero)
+            result = feasibility.check_feasibility(points, state, self._feasibility_limits,
+                                                   policy=self._infeasible)
+            if result.points is None:
+                return None, f'infeasible: {result.reason}'
+            if result.scale != 1.0:
+                note = f'time-scaled x{result.scale:.4g} to be feasible ({result.reason})'
+            points = result.points
+        # ------------------------------------------------------------------------------------
+        plan, reason = prepare_points(points, self.servo.n,
+                                      None if start is None else start[:2])
+        if reason:
+            return None, reason
+        return (plan, parsed.start_time_ns, note), ''
+
+    def _prepare_gains(self, msg: Float64MultiArray) -> tuple:
+        """Worker thread: validate the gains message and design what it needs."""
+        reason = validate_gains(msg, self._worker_names)
+        if reason:
+            return None, reason
+        joints, fields, values = msg_to_gains(msg)
+        rows = [joints.index(name) for name in self.robot.names]
+        column = {field: i for i, field in enumerate(fields)}
+        table = values[rows]
+        update = GainUpdate(
+            table[:, column['inertia_ratio']], table[:, column['robust_gain_k']],
+            table[:, column['robust_gain_k_ff']] if 'robust_gain_k_ff' in column else None)
+        reason = self.servo.prepare_gains(update)
+        return (None, reason) if reason else (update, '')
+
+    def _take_prepared(self) -> None:
+        """Executor thread (guard condition): apply what the worker finished, O(1) each."""
+        for result in self._worker.take():
+            if result.kind == TRAJECTORY:
+                self._apply_trajectory(result)
+            else:
+                self._apply_gains(result)
+
+    def _apply_trajectory(self, result) -> None:
+        if result.reason:
+            self._rejected(f'trajectory rejected: {result.reason}')
+            return
+        plan, start_ns, note = result.value
+        reason = self.servo.submit(plan, start_ns)
+        if reason:
+            self.last_rejection = f'trajectory rejected: {reason}'
+            self.get_logger().warning(self.last_rejection, throttle_duration_sec=0.2)
+            return
+        if note:
+            self.counters['trajectories_scaled'] += 1
+        self.get_logger().info(
+            f'trajectory accepted: {len(plan.points.times)} points over '
+            f'{plan.points.times[-1]:.3f} s, start '
+            f'{"now" if start_ns == 0 else start_ns * 1e-9}{"; " + note if note else ""}',
+            throttle_duration_sec=0.2)
+
+    def _apply_gains(self, result) -> None:
+        reason = result.reason
+        if reason:
+            self.servo.counters['rejected_gains'] += 1
+        else:
+            reason = self.servo.set_gains(result.value)
+        if reason:
+            self.get_logger().warning(f'gains rejected: {reason}', throttle_duration_sec=1.0)
             return
         self.get_logger().info(
-            f'trajectory accepted: {len(parsed.times)} points over {parsed.duration:.3f} s, '
-            f'start {"now" if parsed.start_time_ns == 0 else parsed.start_time_ns * 1e-9}')
+            f'gains from the gain server: ratios '
+            f'{np.round(result.value.inertia_ratio, 4).tolist()} '
+            f'(k source {self.servo.gain_source})', throttle_duration_sec=1.0)
 
     def _on_gains(self, msg: Float64MultiArray) -> None:
-        reason = validate_gains(msg, self._names)
-        if not reason:
-            joints, fields, values = msg_to_gains(msg)
-            rows = [joints.index(name) for name in self.robot.names]
-            column = {field: i for i, field in enumerate(fields)}
-            table = values[rows]
-            update = GainUpdate(
-                table[:, column['inertia_ratio']], table[:, column['robust_gain_k']],
-                table[:, column['robust_gain_k_ff']] if 'robust_gain_k_ff' in column else None)
-            reason = self.servo.set_gains(update)
-        if reason:
-            self.get_logger().warning(f'gains rejected: {reason}')
-            return
-        self.get_logger().info(
-            f'gains from the gain server: ratios {np.round(update.inertia_ratio, 4).tolist()} '
-            f'(k source {self.servo.gain_source})', throttle_duration_sec=1.0)
+        self._worker.submit_gains(msg)
+
+    @property
+    def preparation_idle(self) -> bool:
+        """No message waiting in or coming out of the worker (tests wait for this)."""
+        return self._worker.idle
+
+    def safe_stop(self) -> None:
+        """Zero torque a few times (waiting for each to be acknowledged, up to 0.1 s), then
+        stop the worker. Called by ``run_node`` on every exit; safe to call twice."""
+        try:
+            zero = np.zeros(self.servo.n)
+            for _ in range(ZERO_TORQUE_REPEATS):
+                self._publish_torque(self.get_clock().now().to_msg(), zero)
+                self._torque_pub.wait_for_all_acked(Duration(seconds=0.1))
+        finally:
+            self._worker.stop()
+
+    def destroy_node(self):
+        self._worker.stop()
+        return super().destroy_node()
 
     @staticmethod
     def _changes(params: list[Parameter]) -> dict:
@@ -258,7 +409,10 @@ class ControllerNode(Node):
             else 'holding'
         values = {'state': state, 'mode': s.settings.mode, 'gain_source': s.gain_source,
                   'trajectory': trajectory, 'watchdog_trips': s.watchdog.trips,
-                  'last_rejection': self.last_rejection, **s.counters}
+                  'last_rejection': self.last_rejection, **s.counters,
+                  'trajectories_overwritten': s.reference.replaced,
+                  'splines_rebased': s.reference.rebased, **self.counters,
+                  **self._worker.counters}
         status = make_diagnostic(DIAGNOSTIC_NAME, level, message, values,
                                  hardware_id=self.get_fully_qualified_name())
         self._diag_pub.publish(make_diagnostic_array(self.get_clock().now().to_msg(), [status]))
