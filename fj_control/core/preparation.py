@@ -3,8 +3,8 @@
 The control tick (encoder in -> torque out) must never wait for message work: decoding
 a large trajectory, validating it, preparing its segments (``PreparedTrajectory``) and
 designing new gains are O(message) and run here, in one daemon thread. Finished results
-go into a queue that the owner drains on its own thread (the node's executor, woken by
-``notify``) and applies in O(1) (``Servo.submit`` of a prepared plan, ``Servo.set_gains``
+go into a queue that the owner drains on its own thread (the node's executor: after a
+tick, or from a timer; ``notify`` is called too) and applies in O(1) (``Servo.submit`` of a prepared plan, ``Servo.set_gains``
 with the designs already cached). No lock is held while work is done; the hand-over is a
 ``collections.deque`` (append / popleft are atomic in CPython) plus a condition variable
 that only the worker waits on.
@@ -100,6 +100,11 @@ class PreparationWorker:
         while self._results:
             out.append(self._results.popleft())
         return out
+
+    @property
+    def has_results(self) -> bool:
+        """A finished result waits to be taken."""
+        return bool(self._results)
 
     @property
     def idle(self) -> bool:

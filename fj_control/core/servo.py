@@ -682,7 +682,7 @@ class Servo:
             outside = (ratio < low) | (ratio > high)
             if outside.any():
                 i = int(np.argmax(outside))
-                return (f'inertia_ratio {ratio[i]!r} of joint {self.names[i]} outside its '
+                return (f'inertia_ratio {ratio[i]:.6g} of joint {self.names[i]} outside its '
                         f'inertia_range [{low[i]:g}, {high[i]:g}]')
         except Exception as exc:  # noqa: BLE001 - a malformed update is a rejection
             return f'malformed gains: {type(exc).__name__}: {exc}'
@@ -814,7 +814,7 @@ class Servo:
         outside = ~((hold >= low) & (hold <= high))
         if outside.any():
             i = int(np.argmax(outside))
-            reason = (f'hold position {hold[i]!r} rad of joint {self.names[i]} outside its '
+            reason = (f'hold position {hold[i]:.6g} rad of joint {self.names[i]} outside its '
                       f'limits [{low[i]:g}, {high[i]:g}]')
         else:
             reason = self.watchdog.reset(now, seen)
@@ -881,7 +881,7 @@ class Servo:
         outside = ~((link >= low) & (link <= high))
         if outside.any():
             i = int(np.argmax(outside))
-            return (f'encoder of joint {self.names[i]} reads {link[i]!r} rad (link side), '
+            return (f'encoder of joint {self.names[i]} reads {link[i]:.6g} rad (link side), '
                     f'outside its limits [{low[i]:g}, {high[i]:g}] incl. the margin')
         if last is not None and self.measured is not None:
             dt = (stamp_ns - last) / NS_PER_S
@@ -890,7 +890,7 @@ class Servo:
             over = jump > allowed
             if over.any():
                 i = int(np.argmax(over))
-                return (f'encoder of joint {self.names[i]} jumped {jump[i] / self.r[i]!r} rad '
+                return (f'encoder of joint {self.names[i]} jumped {jump[i] / self.r[i]:.6g} rad '
                         f'(link side) in {dt:.6f} s, more than the velocity limit allows '
                         f'({allowed[i] / self.r[i]:.6g} rad)')
         return ''

@@ -10,7 +10,8 @@ and back. Message work stays off the control tick (docs/safety.md): trajectories
 serialized (``raw=True``) and are decoded (``fj_msgs_py.cdr``), validated and prepared
 (``PreparedTrajectory``) by a ``PreparationWorker`` thread, gains are coalesced and their
 redesigns computed there too; the executor thread only applies finished results (O(1),
-woken by a guard condition) and runs the encoder -> torque tick. On exit (SIGINT,
+after each tick's torque is out, and from a 5 ms steady timer when no ticks come; the
+EventsExecutor supports no guard conditions) and runs the encoder -> torque tick. On exit (SIGINT,
 SIGTERM, an uncaught exception) ``safe_stop`` publishes zero torque. Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
 ``gravity_feedforward``) add the gravity feedforward of ``fj_control.core.gravity``;
 ``transport_delay_periods`` 1 compensates drives that apply a torque one period late
@@ -62,6 +63,8 @@ _SETTINGS = {'mode': 'mode', 'controller.slope': 'slope', 'controller.ff_slope':
 INFEASIBLE = ('reject', 'scale')
 #: Zero-torque messages ``safe_stop`` sends (each waited for up to 0.1 s to be acknowledged).
 ZERO_TORQUE_REPEATS = 3
+#: Steady-time period [s] of the timer that applies prepared results while no tick comes.
+HANDOVER_PERIOD = 0.005
 
 
 class ControllerNode(Node):
@@ -155,9 +158,8 @@ class ControllerNode(Node):
         # time per point, names and header
         self._max_bytes = self._max_points * (32 * n + 24) + 64 * n + 4096
         self._worker_names = NameIndex(names)    # the worker's own (NameIndex caches)
-        self._handover = self.create_guard_condition(self._take_prepared)
         self._worker = PreparationWorker(self._prepare_trajectory, self._prepare_gains,
-                                         self._handover.trigger, gains_interval=gains_interval)
+                                         lambda: None, gains_interval=gains_interval)
 
         self._torque_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND,
                                                  qos.CONTROL_STREAM)
@@ -175,6 +177,7 @@ class ControllerNode(Node):
         self._watchdog_timer = None
         self._start_watchdog_timer()
         self.create_timer(diag_period, self.publish_diagnostics, clock=self._steady)
+        self.create_timer(HANDOVER_PERIOD, self._take_prepared, clock=self._steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(
@@ -220,6 +223,8 @@ class ControllerNode(Node):
         self._publish_torque(msg.header.stamp, out.torque)
         if not out.repeated:
             self._state_pub.publish(fill_labelled(self._state_msg, out.state))
+        if self._worker.has_results:       # after the torque is out: never delays it
+            self._take_prepared()
 
     def _on_trajectory(self, raw: bytes) -> None:
         """Serialized trajectory: size check, then to the worker (no decoding here)."""
@@ -284,7 +289,7 @@ class ControllerNode(Node):
         return (None, reason) if reason else (update, '')
 
     def _take_prepared(self) -> None:
-        """Executor thread (guard condition): apply what the worker finished, O(1) each."""
+        """Executor thread: apply what the worker finished, O(1) each."""
         for result in self._worker.take():
             if result.kind == TRAJECTORY:
                 self._apply_trajectory(result)

@@ -30,7 +30,9 @@ Two modes (``sim_mode``, read-only):
   torque without stepping, so a resend never changes the result).
 * ``realtime``: a timer at the period on the node's clock; each tick advances with the
   latest torque (zero-order hold) and publishes the new encoders stamped now. A torque
-  for tick k that has not arrived before tick k + 1 counts as late.
+  for tick k that has not arrived before tick k + 1 counts as late. When no torque has
+  arrived for ``command_timeout_periods`` ticks the plant applies zero torque (as a drive
+  whose command stream stopped; counted, WARN on /diagnostics) until commands return.
 """
 from __future__ import annotations
 
@@ -119,6 +121,11 @@ class PlantNode(Node):
         self.resend_timeout = self.declare_parameter('resend_timeout', 1.0, descriptor(
             'lockstep: resend the current tick after this long without its torque [s steady '
             'time]; 0 = never', read_only=True, low=0.0, high=3600.0)).value
+        self.command_timeout_periods = self.declare_parameter(
+            'command_timeout_periods', 10, descriptor(
+                'realtime: apply zero torque after this many ticks without a torque command '
+                '(0 = hold the last one for ever)', read_only=True, low=0, high=1_000_000,
+                integer=True)).value
         diag_period = self.declare_parameter('diagnostics_period', 1.0, descriptor(
             '/diagnostics publishing period [s] (steady time)', read_only=True,
             low=0.01, high=60.0)).value
@@ -153,9 +160,11 @@ class PlantNode(Node):
         self.started = False
         self._torque = np.zeros(n)
         self._torque_stamp: int | None = None
+        self._torque_tick = 0                    # realtime: the tick the last torque came in
+        self.timed_out = False
         self._last_publish = 0.0
         self.counters = dict(ticks=0, late_torques=0, stale_torques=0, rejected_torques=0,
-                             resends=0)
+                             resends=0, command_timeouts=0)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
 
         self._encoder_pub = self.create_publisher(JointState, topics.MOTOR_ENCODERS,
@@ -252,7 +261,13 @@ class PlantNode(Node):
         if self.started:
             if self._torque_stamp != self.tick_ns:
                 self.counters['late_torques'] += 1
-            self.plant.step(self._torque)
+            silent = self.tick - self._torque_tick
+            timeout = self.command_timeout_periods
+            if timeout and silent >= timeout and not self.timed_out:
+                self.timed_out = True
+                self.counters['command_timeouts'] += 1
+                self.get_logger().error(f'no torque command for {silent} periods: zero torque')
+            self.plant.step(np.zeros_like(self._torque) if self.timed_out else self._torque)
             self.tick += 1
         self.started = True
         self.tick_ns = self.get_clock().now().nanoseconds
@@ -269,6 +284,7 @@ class PlantNode(Node):
         _, _, effort = joint_state_to_arrays(msg, self._names)
         if self.sim_mode == 'realtime':
             self._torque, self._torque_stamp = effort, stamp
+            self._torque_tick, self.timed_out = self.tick, False
             return
         if not self.started or stamp != self.tick_ns:
             self.counters['stale_torques'] += 1
@@ -282,9 +298,11 @@ class PlantNode(Node):
     def publish_diagnostics(self) -> None:
         """Tick and late-torque counts on /diagnostics."""
         late = self.counters['late_torques']
-        level = DiagnosticStatus.WARN if late else DiagnosticStatus.OK
+        level = DiagnosticStatus.WARN if late or self.timed_out else DiagnosticStatus.OK
+        timeout = ', commands timed out: zero torque' if self.timed_out else ''
         status = make_diagnostic(DIAGNOSTIC_NAME, level,
-                                 f'{self.sim_mode}, tick {self.tick}, {late} late torques',
+                                 f'{self.sim_mode}, tick {self.tick}, {late} late torques'
+                                 f'{timeout}',
                                  {'sim_mode': self.sim_mode, 'plant_model': self.plant_model,
                                   'time': self.tick_ns * 1e-9,
                                   **self.counters},
