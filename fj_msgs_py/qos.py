@@ -21,16 +21,21 @@ late-joining controller must not act on an old encoder reading.
 """
 
 TRAJECTORY = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100,
+    history=HistoryPolicy.KEEP_ALL, depth=100,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-"""Trajectory commands: reliable keep-last 100, volatile.
+"""Trajectory commands: reliable, keep all, volatile.
 
-A command must not be lost, and a burst of commands is queued, not dropped:
-with depth 10 a burst of 201 messages in 18 ms kept one valid trajectory of
-five (issue 11). The controller's callback only hands the serialized message
-to its preparation queue, so the reader drains fast; 100 is the issue's bound.
-Volatile on purpose: a restarted controller must not replay a trajectory that
-was sent to its predecessor.
+A command must never be lost silently. With keep-last 10 a burst of 201
+messages in 18 ms kept one valid trajectory of five (issue 11); keep-last 100
+still lost 894 of 1005 in a test here (a reader spinning rclpy's executor takes
+~0.2 ms a message). Keep-all with reliability is flow control instead: a reader
+whose queue is full does not acknowledge, so the writer's ``publish`` waits
+(Fast DDS: up to its max blocking time, then the sender gets the error), and
+every message that was sent arrives. The controller's callback only hands the
+serialized bytes to its preparation queue (bounded and counted there), so the
+reader drains fast. ``depth`` is unused with keep-all (kept at the issue's 100
+for tools that print it). Volatile on purpose: a restarted controller must not
+replay a trajectory that was sent to its predecessor.
 """
 
 LATCHED = QoSProfile(
@@ -41,6 +46,16 @@ LATCHED = QoSProfile(
 These change rarely and only the newest value matters; a controller that
 starts after the gain server still receives the gains now in force.
 The subscriber must use this profile too (transient local on both sides).
+"""
+
+LATCHED_READER = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""The controller's reader of LATCHED gains: as ``LATCHED`` but keep-last 100.
+
+Compatible with the depth-1 writer (depth is not matched). A flood of gains then
+reaches the controller's callback, which coalesces it and counts every message it
+overwrote; a depth-1 reader would drop them inside DDS, uncounted.
 """
 
 STATE = QoSProfile(
@@ -76,5 +91,5 @@ A reliable writer matches both best-effort readers (TimeSource) and reliable
 ones (recorders); a best-effort writer would match only the former.
 """
 
-__all__ = ['CLOCK', 'CLOCK_PUBLISHER', 'CONTROL_STREAM', 'DIAGNOSTICS', 'LATCHED', 'STATE',
-           'TRAJECTORY']
+__all__ = ['CLOCK', 'CLOCK_PUBLISHER', 'CONTROL_STREAM', 'DIAGNOSTICS', 'LATCHED',
+           'LATCHED_READER', 'STATE', 'TRAJECTORY']

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -433,7 +433,8 @@ def test_qos_profiles():
     assert qos.CONTROL_STREAM.reliability == ReliabilityPolicy.RELIABLE
     assert qos.CONTROL_STREAM.depth == 1
     assert qos.CONTROL_STREAM.durability == DurabilityPolicy.VOLATILE
-    assert (qos.TRAJECTORY.reliability, qos.TRAJECTORY.depth) == (ReliabilityPolicy.RELIABLE, 100)
+    assert qos.TRAJECTORY.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.TRAJECTORY.history == HistoryPolicy.KEEP_ALL     # no silent loss in a burst
     assert qos.LATCHED.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.LATCHED.depth == 1
     assert qos.CLOCK.reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos.CLOCK_PUBLISHER.reliability == ReliabilityPolicy.RELIABLE

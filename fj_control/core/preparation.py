@@ -109,8 +109,9 @@ class PreparationWorker:
     @property
     def idle(self) -> bool:
         """Nothing queued, nothing in work, no result waiting."""
-        return (not self._trajectories and self._gains is None and not self._busy
-                and not self._results)
+        with self._wake:
+            return (not self._trajectories and self._gains is None and not self._busy
+                    and not self._results)
 
     def stop(self, timeout: float = 1.0) -> None:
         with self._wake:
@@ -129,11 +130,13 @@ class PreparationWorker:
                 if due <= 0:
                     message, self._gains = self._gains, None
                     self._last_gains = time.monotonic()
+                    self._busy = True
                     return GAINS, message, 0
                 wait = due
             if self._trajectories:
                 message, size = self._trajectories.popleft()
                 self._queued_bytes -= size
+                self._busy = True
                 return TRAJECTORY, message, size
             self._wake.wait(wait)
         return None
@@ -141,18 +144,18 @@ class PreparationWorker:
     def _run(self) -> None:
         while True:
             with self._wake:
-                job = self._next()
+                job = self._next()        # sets _busy with the job, under the lock
                 if job is None:
                     return
-                self._busy = True
             kind, message, size = job
             try:
                 value, reason = self._prepare[kind](message)
             except Exception as exc:  # noqa: BLE001 - a bad message must not end the worker
                 value, reason = None, f'preparation failed: {type(exc).__name__}: {exc}'
-            self._results.append(Result(kind, value, reason, size))
-            self.counters['prepared'] += 1
-            self._busy = False
+            with self._wake:
+                self._results.append(Result(kind, value, reason, size))
+                self.counters['prepared'] += 1
+                self._busy = False
             try:
                 self._notify()
             except Exception:  # noqa: BLE001 - the owner is shutting down

@@ -172,7 +172,7 @@ class ControllerNode(Node):
         self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
                                  qos.TRAJECTORY, raw=True)
         self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
-                                 qos.LATCHED)
+                                 qos.LATCHED_READER)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
         self._watchdog_timer = None
         self._start_watchdog_timer()
