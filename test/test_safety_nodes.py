@@ -10,6 +10,7 @@ import threading
 import numpy as np
 import pytest
 import rclpy
+import rclpy.node
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -128,8 +129,8 @@ def _bad_gains():
 
 
 def _lockstep_run(ros, hostile: bool, ticks: int = 300):
-    """Controller + a JointPlant in the test, one motion; with ``hostile`` ~7 malformed
-    messages per tick. Returns (states, torques, sent counts, controller)."""
+    """Controller + a JointPlant in the test, one motion; with ``hostile`` 7 malformed
+    messages per tick (5 trajectories, 1 encoder, 1 gains). Returns (states, torques, sent counts, controller)."""
     ctrl = controller(ros, mode='robust', robust_gain_override=[0.05])
     probe = ros.add(Probe)
     drive = Drive(ros, probe, ctrl)
@@ -155,9 +156,9 @@ def _lockstep_run(ros, hostile: bool, ticks: int = 300):
         if not hostile:
             continue
         rejected = servo.counters['rejected_trajectories']
-        for j in range(4):
-            probe.trajectory.publish(trajectories[(4 * k + j) % len(trajectories)])
-        sent['trajectories'] += 4
+        for j in range(5):
+            probe.trajectory.publish(trajectories[(5 * k + j) % len(trajectories)])
+        sent['trajectories'] += 5
         encoders = _bad_encoders(stamp)
         message, counter = encoders[k % len(encoders)]
         before = servo.counters[counter]
@@ -169,7 +170,7 @@ def _lockstep_run(ros, hostile: bool, ticks: int = 300):
         sent['gains'] += 1
         ros.spin_until(lambda: servo.counters['rejected_gains']
                        + ctrl._worker.counters['gains_coalesced'] > seen, 'the gains')
-        ros.spin_until(lambda: servo.counters['rejected_trajectories'] >= rejected + 4,
+        ros.spin_until(lambda: servo.counters['rejected_trajectories'] >= rejected + 5,
                        'the trajectory rejections')
     ros.spin_until(lambda: ctrl.preparation_idle, 'the worker')
     return np.array(states), np.array(torques), sent, ctrl
@@ -181,7 +182,7 @@ def test_fuzz_leaves_the_motion_bit_identical_and_misses_no_tick(ros):
         ros.executor.remove_node(node)
     states, torques, sent, ctrl = _lockstep_run(ros, hostile=True)
     total = sum(sent.values())
-    assert total >= 1500 and sent['trajectories'] == 1200, sent
+    assert total >= 2000 and sent['trajectories'] == 1500, sent
     counters = ctrl.servo.counters
     assert counters['ticks'] == 301                           # every tick answered, once
     assert counters['rejected_trajectories'] == sent['trajectories']

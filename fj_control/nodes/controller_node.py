@@ -70,6 +70,8 @@ HANDOVER_PERIOD = 0.005
 class ControllerNode(Node):
     """Observer + state feedback + input modification for the configured joints."""
 
+    NODE_NAME = 'controller'
+
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         self.robot = declare_robot(self, live=LIVE_RANGES)

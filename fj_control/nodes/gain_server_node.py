@@ -40,6 +40,8 @@ from fj_msgs_py.convert import (ContractError, NameIndex, gains_to_msg, joint_st
 class GainServerNode(Node):
     """Robust gains k(inertia ratio) per joint, latched on ROBUST_GAINS."""
 
+    NODE_NAME = 'gain_server'
+
     def __init__(self, **kwargs):
         super().__init__('gain_server', **kwargs)
         self.robot = declare_robot(self)

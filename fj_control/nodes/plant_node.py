@@ -79,6 +79,8 @@ def true_joints(nominal: Sequence[JointParams], inertia_ratio, inertia_error,
 class PlantNode(Node):
     """Simulated elastic joints (decoupled or the coupled robot), lockstep or real time."""
 
+    NODE_NAME = 'plant'
+
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
         self.robot = declare_robot(self)
