@@ -12,6 +12,19 @@ controller:
     # lockstep runs slower than real time on a loaded machine, so keep it generous
     watchdog_periods: 500
     diagnostics_period: 1.0
+    # hostile input (docs/safety.md): the largest trajectory accepted (rejected before it is
+    # decoded; a MoveIt plan has a few thousand points), what to do with a dynamically
+    # infeasible one (reject | scale: slow it down), and the shortest interval between two
+    # applied gains messages (newer ones are coalesced)
+    max_trajectory_points: 50000
+    infeasible: reject
+    gains_interval: 0.01
+    # plausible encoders: a sample outside position_limits +- encoder_limit_margin [rad link]
+    # or moving faster than encoder_velocity_margin x max_velocity trips the zero-torque
+    # fault; a stamp more than future_stamp_tolerance [s] ahead of the clock is dropped
+    encoder_limit_margin: 0.1
+    encoder_velocity_margin: 1.5
+    future_stamp_tolerance: 0.25
     # gravity feedforward g(q_d)/r at the drive and deflection-compensated reference
     # q_d + g(q_d)/K from the robot model (urdf_file "" = urdf/fj165.urdf; payload_mass
     # < 0 = the URDF's 165 kg) on these axes; [] = none. All six: g(q) is zero on an axis

@@ -14,6 +14,7 @@ plant:
     quantise: true
     autostart: true           # lockstep: first tick once the controller subscribes
     resend_timeout: 1.0       # lockstep: resend a tick unanswered for this long [s]
+    command_timeout_periods: 10   # realtime: zero torque after this many ticks without a command
     inertia_ratio: [1.0]
     inertia_error: [0.0]
     stiffness_error: [0.0]
