@@ -12,7 +12,8 @@ in the same run. The parts, each its own module:
   memory) per executor design, lockstep speed, idle CPU;
 * ``sim_speed``: offline simulation speed, 6 joints, the batched sec. 4.1 grid, and the
   six-axis robot (coupled plant, gravity feedforward) with the cost of each part;
-* ``synthesis``: LMI solves, schedule builds, closed form, lookup.
+* ``synthesis``: LMI solves, schedule builds, closed form, lookup;
+* ``safety_gap``: the longest torque gap while hostile trajectories arrive (issue 11).
 
 ``python -m bench.run_all --ros-seconds 10`` shortens the real-time loop runs (60 s each
 by default).
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import core_step, machine, ros_loop, sim_speed, synthesis
+from . import core_step, machine, ros_loop, safety_gap, sim_speed, synthesis
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -68,6 +69,7 @@ def measure(ros_seconds: float) -> dict:
         out['lockstep'][name] = dict(median_run, runs=[r['realtime_factor'] for r in runs])
     out['loop'] = {name: ros_loop.run(name, ros_seconds, domain=190 + i)
                    for i, name in enumerate(ros_loop.BENCH_CONFIGS)}
+    out['safety_gap'] = safety_gap.run(domain=175)
     out['wall_s'] = time.monotonic() - t0
     return out
 
@@ -151,6 +153,12 @@ def table(m: dict) -> str:
          f'p99 {_p99(s["lookup_us"]):.2f}', '-',
          f'gain table of 6 joints {_med(s["table_6j_us"]):.1f} us'),
     ]
+    for label, g in m.get('safety_gap', {}).items():
+        rows.append((f'torque gap, hostile trajectories, separate processes, {label} '
+                     f'[periods]', f'{max(g["20000_names"], g["100000_points"]):.0f}',
+                     f'20,000 names {g["20000_names"]:.0f}; 100,000 points '
+                     f'{g["100000_points"]:.0f}', f'quiet window {g["quiet"]:.0f}',
+                     'longest interval between torque messages; target <= 5 (issue 11)'))
     st, sl = m['floor_stalls'], m['floor_sleep']
     rows.append(('machine floor: vCPU stalls > 0.5 ms, both CPUs busy [per s]',
                  ', '.join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in st),
@@ -201,6 +209,10 @@ def headline(m: dict) -> dict:
         'floor_sleep_wakeups': m['floor_sleep']['periods'],
         'bench_wall_s': m['wall_s'],
     }
+    for label, g in m.get('safety_gap', {}).items():
+        key = 'default' if 'default' in label else 'raised'
+        for window in ('quiet', '20000_names', '100000_points'):
+            out[f'safety_gap_{key}_limit_{window}_periods'] = g[window]
     for name, r in m['loop'].items():
         out[f'ros_loop_{name}_latency_p50_ms'] = r['latency_ms']['p50']
         out[f'ros_loop_{name}_latency_p99_ms'] = r['latency_ms']['p99']
