@@ -39,9 +39,16 @@ Load inertia: the gains carry each joint's inertia ratio; when it moves more tha
 ``redesign_threshold`` (relative) from the ratio the joint's observer and feedback were
 designed for, the joint is redesigned (``design_joint``, ~1 ms per distinct design,
 cached) and swapped in bumplessly (estimated state kept, integrator rescaled so its
-torque share is unchanged). This runs synchronously in the gains callback, off the
-encoder path: deterministic in lockstep; in real time a large change can cost one late
-tick, acceptable for a value that changes with the pose, not per tick.
+torque share is unchanged). The designs are computed off the tick (``prepare_gains``, in
+the node's worker thread) into the cache, so ``set_gains`` on the tick's thread only
+swaps. Ratios outside a joint's ``inertia_range`` are rejected, and any exception of a
+redesign becomes a rejection that changes nothing.
+
+Hostile input (docs/safety.md): an encoder reading outside the joint limits plus a margin,
+or one that jumped further than the velocity limit allows, trips the fault in the same
+tick; a stamp from the future (against the node's clock) is dropped; ``reset`` refuses a
+hold position outside the limits. Trajectories arrive as a ``PreparedTrajectory`` (built
+off the tick by :func:`prepare_points`), so activation is O(1).
 """
 from __future__ import annotations
 
