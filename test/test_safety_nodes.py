@@ -130,7 +130,8 @@ def _bad_gains():
 
 def _lockstep_run(ros, hostile: bool, ticks: int = 300):
     """Controller + a JointPlant in the test, one motion; with ``hostile`` 7 malformed
-    messages per tick (5 trajectories, 1 encoder, 1 gains). Returns (states, torques, sent counts, controller)."""
+    messages per tick (5 trajectories, 1 encoder, 1 gains). Returns (states, torques,
+    sent counts, controller)."""
     ctrl = controller(ros, mode='robust', robust_gain_override=[0.05])
     probe = ros.add(Probe)
     drive = Drive(ros, probe, ctrl)

@@ -4,10 +4,10 @@ The control tick (encoder in -> torque out) must never wait for message work: de
 a large trajectory, validating it, preparing its segments (``PreparedTrajectory``) and
 designing new gains are O(message) and run here, in one daemon thread. Finished results
 go into a queue that the owner drains on its own thread (the node's executor: after a
-tick, or from a timer; ``notify`` is called too) and applies in O(1) (``Servo.submit`` of a prepared plan, ``Servo.set_gains``
-with the designs already cached). No lock is held while work is done; the hand-over is a
-``collections.deque`` (append / popleft are atomic in CPython) plus a condition variable
-that only the worker waits on.
+tick, or from a timer; ``notify`` is called too) and applies in O(1) (``Servo.submit`` of
+a prepared plan, ``Servo.set_gains`` with the designs already cached). No lock is held
+while work is done; the hand-over is a ``collections.deque`` (append / popleft are atomic
+in CPython) and a condition variable that only the worker waits on.
 
 * Trajectories are queued in arrival order, at most ``max_queue`` messages and
   ``max_queue_bytes`` bytes; a message that does not fit is dropped and counted.

@@ -196,10 +196,11 @@ class TrajectoryHandler:
 
     def predict_start(self, start_ns: int = 0) -> tuple[np.ndarray, np.ndarray,
                                                          np.ndarray] | None:
-        """The (position, velocity, acceleration) a trajectory submitted now for ``start_ns`` would start
-        from, as far as known now (None before the first tick). Safe to call from another
-        thread: it reads a snapshot of immutable objects. Exact while holding, and for a
-        future ``start_ns`` over the active trajectory unless that one is replaced first.
+        """The (position, velocity, acceleration) a trajectory submitted now for ``start_ns``
+        would start from, as far as known now (None before the first tick). Safe to call
+        from another thread: it reads a snapshot of immutable objects. Exact while holding,
+        and for a future ``start_ns`` over the active trajectory unless that one is
+        replaced first.
         """
         active, origin, hold = self._active, self._active_start_ns, self._hold
         tick = self.last_tick_ns

@@ -11,8 +11,10 @@ serialized (``raw=True``) and are decoded (``fj_msgs_py.cdr``), validated and pr
 (``PreparedTrajectory``) by a ``PreparationWorker`` thread, gains are coalesced and their
 redesigns computed there too; the executor thread only applies finished results (O(1),
 after each tick's torque is out, and from a 5 ms steady timer when no ticks come; the
-EventsExecutor supports no guard conditions) and runs the encoder -> torque tick. On exit (SIGINT,
-SIGTERM, an uncaught exception) ``safe_stop`` publishes zero torque. Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
+EventsExecutor supports no guard conditions) and runs the encoder -> torque tick. On
+exit (SIGINT, SIGTERM, an uncaught exception) ``safe_stop`` publishes zero torque.
+
+Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
 ``gravity_feedforward``) add the gravity feedforward of ``fj_control.core.gravity``;
 ``transport_delay_periods`` 1 compensates drives that apply a torque one period late
 (CST over CAN). The watchdog timer runs on a steady clock (see the servo module: in lockstep
