@@ -109,7 +109,36 @@ def _bad_trajectories():
         with_(names=['axis1'] * 20_000), with_(names=[]), with_(nanosec=1_500_000_000),
         with_(position=[0.0, 7.0]), JointTrajectory(joint_names=list(NAMES)), many,
         move(goal=(0.001, 0.0), duration=0.5, start_ns=1),     # before the current tick
-    ]
+    ] + [msg for msg, _ in INFEASIBLE.values()]
+
+
+# finding 3: accepted before the feasibility check (valid at the points), each one rejected
+# now, with the quantity the reason must name
+INFEASIBLE = {
+    '1 ns step': (points_to_trajectory_msg(list(NAMES), [1e-9], [[0.05, 0.0]]), 'velocity'),
+    '10 ms move': (points_to_trajectory_msg(list(NAMES), [0.01], [[0.1, 0.0]]), 'velocity'),
+    # positions only, inside +-pi at the points; the clamped spline peaks at 3.168 rad
+    'spline overshoot': (points_to_trajectory_msg(list(NAMES), [2.2, 2.8, 3.4],
+                                                  [[3.0, 0.0], [3.12, 0.0], [2.8, 0.0]]),
+                         'position 3.16828 rad above the limit 3.14159'),
+    'v, a of 1e300 at the points': (points_to_trajectory_msg(
+        list(NAMES), [0.5], [[0.01, 0.0]], [[1e300, 0.0]], [[1e300, 0.0]]), 'velocity'),
+}
+
+
+@pytest.mark.parametrize('case', list(INFEASIBLE))
+def test_finding_3_infeasible_trajectories_are_rejected_naming_joint_time_and_quantity(ros, case):
+    msg, quantity = INFEASIBLE[case]
+    ctrl = controller(ros)
+    probe = ros.add(Probe)
+    drive = Drive(ros, probe, ctrl)
+    drive.tick(1 * MS)
+    drive.send(msg)
+    assert ctrl.last_rejection.startswith('infeasible: axis1 at t=')
+    assert quantity in ctrl.last_rejection
+    assert ctrl.servo.reference.holding                 # nothing changed
+    drive.tick(2 * MS)
+    assert drive.reference().tolist() == [0.0, 0.0]     # still holding where it was
 
 
 def _bad_encoders(stamp_ns):

@@ -50,10 +50,7 @@ from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_s
 from fj_msgs_py.cdr import parse_trajectory_bytes
 from fj_msgs_py.validate import validate_gains, validate_joint_state
 
-try:    # issue 11 "dynamic feasibility": fj_control/core/feasibility.py (absent: no check)
-    from fj_control.core import feasibility
-except ImportError:
-    feasibility = None
+from fj_control.core import feasibility
 
 DIAGNOSTIC_NAME = 'fj_control: controller'
 _SETTINGS = {'mode': 'mode', 'controller.slope': 'slope', 'controller.ff_slope': 'ff_slope',
@@ -154,10 +151,8 @@ class ControllerNode(Node):
         self.last_rejection = ''
         self.counters = dict(trajectories_too_large=0, trajectories_scaled=0,
                              gains_rejected_early=0)
-        self._feasibility_limits = None
-        if feasibility is not None:
-            self._feasibility_limits = feasibility.FeasibilityLimits.from_robot(
-                self.robot, period=self.servo.period, torque_margin=0.9)
+        self._feasibility_limits = feasibility.FeasibilityLimits.from_robot(
+            self.robot, period=self.servo.period, torque_margin=0.9)
         # bytes a trajectory of max_trajectory_points may take: 4 float64 fields + counts +
         # time per point, names and header
         self._max_bytes = self._max_points * (32 * n + 24) + 64 * n + 4096
@@ -258,19 +253,17 @@ class ControllerNode(Node):
                                   parsed.accelerations)
         start = self.servo.reference.predict_start(parsed.start_time_ns)   # a snapshot
         note = ''
-        # --- dynamic feasibility of the interpolated reference (issue 11; the module is
-        # fj_control/core/feasibility.py; policy from the 'infeasible' parameter) ----------
-        if feasibility is not None:
-            zero = np.zeros(self.servo.n)
-            state = start if start is not None else (points.positions[0], zero, zero)
-            result = feasibility.check_feasibility(points, state, self._feasibility_limits,
-                                                   policy=self._infeasible)
-            if result.points is None:
-                return None, f'infeasible: {result.reason}'
-            if result.scale != 1.0:
-                note = f'time-scaled x{result.scale:.4g} to be feasible ({result.reason})'
-            points = result.points
-        # ------------------------------------------------------------------------------------
+        # dynamic feasibility of the interpolated reference (core/feasibility.py), from the
+        # start state the servo will join it to; policy: the 'infeasible' parameter
+        zero = np.zeros(self.servo.n)
+        state = start if start is not None else (points.positions[0], zero, zero)
+        result = feasibility.check_feasibility(points, state, self._feasibility_limits,
+                                               policy=self._infeasible)
+        if result.points is None:
+            return None, f'infeasible: {result.reason}'
+        if result.scale != 1.0:
+            note = f'time-scaled x{result.scale:.4g} to be feasible'
+        points = result.points
         plan, reason = prepare_points(points, self.servo.n,
                                       None if start is None else start[:2])
         if reason:
