@@ -14,6 +14,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/examples', glob('config/examples/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.urdf')),
     ],
@@ -32,6 +33,7 @@ setup(
             'gain_server_node = fj_control.nodes.gain_server_node:main',
             'can_bridge_node = fj_control.nodes.can_bridge_node:main',
             'fj-can = fj_control.bringup_can:main',
+            'fj-identify = fj_control.identify.cli:main',
         ],
     },
 )

@@ -27,3 +27,22 @@ def run_offline(true_joints: Sequence[JointParams], config_joints: Sequence[Join
             angles = fault(run.tick, np.array(angles))
         plant.step(run.step(angles))
     return run
+
+
+def run_offline_robot(true_robot, config, settings: Settings, plant_model: str = 'decoupled',
+                      pose=None, offset=None, period: float = 1e-3) -> Run:
+    """As the plant node would: ``JointPlant`` of the true robot, or the coupled plant."""
+    if plant_model == 'coupled':
+        from fj_control.identify.pose import _model
+        from fj_plant_sim.coupled_plant import CoupledRobotPlant
+        plant = CoupledRobotPlant(true_robot.joints, _model(), period, 4, True, gravity=True)
+        plant.reset(np.zeros(6) if pose is None else np.asarray(pose, float), preload=True)
+    else:
+        plant = JointPlant(true_robot.joints, period, quantise=True)
+        if pose is not None:
+            plant.reset(np.asarray(pose, float))
+    run = Run(config.joints, settings, offset=offset)
+    run.prepare(period)
+    while not run.done:
+        plant.step(run.step(plant.measured_motor_angle))
+    return run

@@ -1,0 +1,178 @@
+"""``fj-identify``: run the identification experiment, fit, write the outputs.
+
+    fj-identify sim --true-params TRUE.yaml --joint axis1 [--plant decoupled|coupled]
+                    [--pose q1,...,q6 | --poses FILE] --out DIR
+    fj-identify ros --joint axis1 --out DIR            (against running nodes)
+    fj-identify can --true-params TRUE.yaml --joint axis1 --out DIR   (simulated CiA 402)
+
+The controller side (hold loop, pre-check, start values) uses ``--params-file``
+(default ``config/robot.yaml``); the true robot of ``sim``/``can`` is only given to the
+plant and, after the fit, to the comparison table. Outputs in DIR: ``identified.yaml``
+(only when the fit is good enough), ``identification.csv``, ``bode_<joint>.png``,
+``run_<joint>[_<pose>].npz``; ``sim --compare`` adds the sec. 4.1 step table
+(``step_comparison.csv``).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from fj_control.core.params import ParameterError, RobotConfig, load_robot
+
+from . import analysis, output
+from .experiment import RefusedError, Settings
+from .fit import FitError
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(','))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f'expected comma-separated numbers, got {text!r}') \
+            from exc
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='fj-identify', description=__doc__.split('\n')[0])
+    sub = p.add_subparsers(dest='command', required=True)
+    for name in ('sim', 'ros', 'can'):
+        s = sub.add_parser(name)
+        s.add_argument('--joint', required=True)
+        s.add_argument('--out', type=Path, required=True)
+        s.add_argument('--params-file', type=Path, default=None,
+                       help='robot config the controller side uses (default config/robot.yaml)')
+        s.add_argument('--kind', default='multisine', choices=('multisine', 'chirp', 'prbs'))
+        s.add_argument('--band', type=_floats, default=None, help='low,high [Hz]')
+        s.add_argument('--amplitude', type=float, default=None, help='peak torque [N m]')
+        s.add_argument('--periods', type=int, default=8)
+        s.add_argument('--period-s', type=float, default=2.0)
+        s.add_argument('--max-excursion', type=float, default=0.1, help='[rad] link')
+        if name in ('sim', 'can'):
+            s.add_argument('--true-params', type=Path, required=True)
+        if name == 'sim':
+            s.add_argument('--plant', default='decoupled', choices=('decoupled', 'coupled'))
+            s.add_argument('--pose', type=_floats, default=None)
+            s.add_argument('--poses', type=Path, default=None,
+                           help='one pose per line (q1,...,q6) [rad]')
+            s.add_argument('--direct', action='store_true',
+                           help='the plant simulator in this process, no ROS (reference)')
+            s.add_argument('--compare', action='store_true',
+                           help='sec. 4.1 step with robust/robust_ff designed from identified, '
+                                'true and config parameters')
+    return p
+
+
+def settings_from(args) -> Settings:
+    return Settings(joint=args.joint, kind=args.kind, band=args.band, amplitude=args.amplitude,
+                    periods=args.periods, period_s=args.period_s,
+                    max_excursion=args.max_excursion)
+
+
+def report(ident: analysis.Identification, config_joint, out: Path, truth: dict | None,
+           rows: list, label: str = '') -> None:
+    """Print the table and the verdict; add the CSV rows; the Bode figure."""
+    new = output.csv_rows(ident.joint, ident.pose, ident.values, ident.ci95)
+    rows.extend(new)
+    print(output.table(new, truth))
+    suffix = f'_{label}' if label else ''
+    output.bode_figure(out / f'bode_{ident.joint}{suffix}.png', ident)
+    if ident.accepted:
+        print(f'{ident.joint}{" " + ident.pose if ident.pose else ""}: accepted')
+    else:
+        print(f'{ident.joint}: NOT accepted - ' + '; '.join(ident.refusals))
+
+
+def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings: Settings,
+            pose=None):
+    """One run (through the nodes, or direct) -> the run's record."""
+    if args.command == 'ros':
+        from .runner import run_ros
+        return run_ros(config, settings, offset=None)
+    if args.command == 'can':
+        from .can_runner import run_can
+        return run_can(true_robot, config, settings)
+    offset = None
+    if args.plant == 'coupled':
+        from .pose import hold_offset
+        offset = hold_offset(config, pose)
+    if args.direct:
+        from .offline import run_offline_robot
+        return run_offline_robot(true_robot, config, settings, args.plant, pose, offset)
+    from .runner import run_sim
+    return run_sim(true_robot, config, settings, args.plant, pose, offset)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        config = load_robot(args.params_file)
+        true_robot = load_robot(args.true_params) if getattr(args, 'true_params', None) else None
+        settings = settings_from(args)
+        if args.joint not in config.names:
+            raise ParameterError(f'joint {args.joint!r} not among {list(config.names)}')
+    except (ParameterError, ValueError, OSError) as exc:
+        print(f'fj-identify: {exc}', file=sys.stderr)
+        return 2
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    config_joint = config.joints[config.names.index(args.joint)]
+    truth = None
+    if true_robot is not None:
+        truth = output.joint_truth(true_robot.joints[true_robot.names.index(args.joint)])
+    poses = [getattr(args, 'pose', None)]
+    if getattr(args, 'poses', None):
+        poses = [_floats(line.strip()) for line in args.poses.read_text().splitlines()
+                 if line.strip() and not line.startswith('#')]
+    rows, accepted, idents = [], {}, []
+    for pose in poses:
+        label = '' if pose is None else 'q=' + ','.join(f'{q:g}' for q in pose)
+        try:
+            run = run_one(args, config, true_robot, settings, pose)
+        except RefusedError as exc:
+            print(f'fj-identify: refused: {exc}', file=sys.stderr)
+            return 3
+        data = run.arrays()
+        tag = f'{args.joint}' + (f'_pose{len(idents)}' if pose is not None else '')
+        np.savez_compressed(out / f'run_{tag}.npz', **data)
+        if run.aborted:
+            print(f'fj-identify: aborted: {run.abort_reason}', file=sys.stderr)
+            return 4
+        try:
+            ident = analysis.identify(data, config_joint, pose=label)
+        except FitError as exc:
+            print(f'fj-identify: no fit: {exc}', file=sys.stderr)
+            return 5
+        pose_truth = truth
+        if pose is not None and args.command == 'sim' and args.plant == 'coupled':
+            from .pose import model_inertia
+            pose_truth = dict(truth, link_inertia=model_inertia(true_robot, pose, args.joint))
+        report(ident, config_joint, out, pose_truth, rows, '' if pose is None else f'pose{len(idents)}')
+        idents.append((pose, ident))
+        if ident.accepted:
+            accepted = ident.written()
+    output.write_csv(out / 'identification.csv', rows)
+    if len(idents) > 1:
+        from .pose import pose_table
+        print(pose_table(idents, config, args.joint))
+    all_ok = all(i.accepted for _, i in idents)
+    if all_ok and len(idents) == 1:
+        output.write_identified(out / 'identified.yaml', {args.joint: accepted})
+        print(f'wrote {out / "identified.yaml"}')
+    elif not all_ok:
+        stale = out / 'identified.yaml'
+        if stale.exists():
+            stale.unlink()
+        print('no identified.yaml written (see the reasons above)')
+    if getattr(args, 'compare', False) and all_ok and true_robot is not None:
+        from .compare import step_comparison
+        print(step_comparison(config, true_robot, out / 'identified.yaml', args.joint,
+                              out / 'step_comparison.csv'))
+    print(f'wrote {out / "identification.csv"}')
+    return 0 if all_ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

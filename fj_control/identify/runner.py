@@ -1,0 +1,167 @@
+"""The identification run through the torque/encoder topics (thin rclpy layer over ``Run``).
+
+:class:`IdentifierNode` takes the controller's place: it answers every MOTOR_ENCODERS
+message with a TORQUE_COMMAND stamped like it (so a lockstep plant steps on it, and a
+real-time plant or the CAN bridge applies it at once), the torques from
+:meth:`experiment.Run.step`. An encoder message that fails validation or names other
+joints aborts the excitation (encoder loss); so does a gap of more than ``gap_periods``
+periods between encoder stamps (real time), or no encoder for ``watchdog_s`` of steady
+time. After an abort it keeps holding while encoders come. :func:`run_sim` runs it against
+the plant node (lockstep, the true robot's parameters) in one process.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+import time  # noqa: E402
+from typing import Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from fj_control.core.params import RobotConfig  # noqa: E402
+from fj_msgs_py import qos, topics  # noqa: E402
+from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays,  # noqa: E402
+                                make_joint_state, stamp_to_ns)
+from fj_msgs_py.validate import validate_joint_state  # noqa: E402
+
+from .experiment import Run, Settings  # noqa: E402
+
+NS_PER_S = 1_000_000_000
+
+
+class IdentifierNode(Node):
+    """Holds every axis, excites one; records the run (``self.run``)."""
+
+    def __init__(self, robot: RobotConfig, settings: Settings, offset=None,
+                 watchdog_s: float = 2.0, gap_periods: int = 5, **kwargs):
+        super().__init__('identifier', **kwargs)
+        self.robot = robot
+        self.period = robot.controller.period
+        self.run = Run(robot.joints, settings, offset=offset)
+        self.prediction = self.run.prepare(self.period)   # may raise RefusedError
+        self.watchdog_s = watchdog_s
+        self.gap_ns = gap_periods * round(self.period * NS_PER_S)
+        self._names = NameIndex(robot.names)
+        self._torque_msg = make_joint_state(robot.names, 0, effort=np.zeros(len(robot.names)))
+        self._last_stamp: int | None = None
+        self._last_torque = np.zeros(len(robot.names))
+        self._last_seen = time.monotonic()
+        self.counters = dict(encoders=0, rejected=0, repeated=0)
+        self._pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, qos.CONTROL_STREAM)
+        self.create_subscription(JointState, topics.MOTOR_ENCODERS, self._on_encoders,
+                                 qos.CONTROL_STREAM)
+        self.create_timer(0.05, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def other_torque_publishers(self) -> int:
+        """Publishers on the torque topic other than this node (a controller still running)."""
+        return self.count_publishers(topics.TORQUE_COMMAND) - 1
+
+    def _watchdog(self) -> None:
+        if self._last_stamp is not None and not self.run.done and \
+                time.monotonic() - self._last_seen > self.watchdog_s:
+            self.run.abort(f'watchdog: no encoder message for {self.watchdog_s:g} s')
+
+    def _on_encoders(self, msg: JointState) -> None:
+        self._last_seen = time.monotonic()
+        self.counters['encoders'] += 1
+        stamp = stamp_to_ns(msg.header.stamp)
+        if stamp == self._last_stamp:     # a lockstep resend: the same answer, no step
+            self.counters['repeated'] += 1
+            self._publish(stamp, self._last_torque)
+            return
+        reason = validate_joint_state(msg, self._names, need=('position',))
+        if reason:
+            self.counters['rejected'] += 1
+            self.run.abort(f'encoder lost: {reason}')
+            return
+        if self._last_stamp is not None and stamp - self._last_stamp > self.gap_ns:
+            self.run.abort(f'encoder lost: {(stamp - self._last_stamp) * 1e-6:.3g} ms '
+                           f'between encoder messages')
+        angles = joint_state_to_arrays(msg, self._names)[0]
+        torque = self.run.step(angles)
+        self._last_stamp, self._last_torque = stamp, torque
+        self._publish(stamp, torque)
+
+    def _publish(self, stamp: int, torque: np.ndarray) -> None:
+        self._pub.publish(fill_joint_state(self._torque_msg, stamp, effort=torque))
+
+
+def spin_until(executor, done, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
+            plant_model: str = 'decoupled', pose: Sequence[float] | None = None,
+            offset=None, timeout: float = 600.0) -> Run:
+    """The run against the plant node (lockstep) with ``true_robot``'s parameters."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+
+    from fj_control.nodes import robot_overrides
+    from fj_control.nodes.plant_node import PlantNode
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = []
+    executor = EventsExecutor(context=context)
+    try:
+        plant_params = robot_overrides(true_robot) + [
+            Parameter('sim_mode', value='lockstep'), Parameter('autostart', value=False),
+            Parameter('plant_model', value=plant_model)]
+        if pose is not None:
+            plant_params.append(Parameter('initial_position', value=[float(q) for q in pose]))
+        plant = PlantNode(parameter_overrides=plant_params, context=context,
+                          start_parameter_services=False)
+        nodes.append(plant)
+        ident = IdentifierNode(config, settings, offset=offset, context=context,
+                               start_parameter_services=False)
+        nodes.append(ident)
+        for node in nodes:
+            executor.add_node(node)
+        spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
+                   'the identifier to subscribe to the encoders')
+        plant.start()
+        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
+        return ident.run
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def run_ros(config: RobotConfig, settings: Settings, offset=None,
+            timeout: float = 600.0) -> Run:
+    """The run against nodes already up (plant node in real time, CAN bridge, drives)."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = EventsExecutor(context=context)
+    ident = None
+    try:
+        ident = IdentifierNode(config, settings, offset=offset, context=context)
+        executor.add_node(ident)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:   # discovery
+            executor.spin_once(timeout_sec=0.05)
+        if ident.other_torque_publishers > 0:
+            raise RuntimeError(f'{ident.other_torque_publishers} other publisher(s) on '
+                               f'{topics.TORQUE_COMMAND}: stop the controller first')
+        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
+        return ident.run
+    finally:
+        executor.shutdown()
+        if ident is not None:
+            ident.destroy_node()
+        rclpy.try_shutdown(context=context)
