@@ -105,7 +105,11 @@ def record_friction(data: dict) -> fitting.FrictionFit | None:
 def identify(data: dict, config: JointParams, pose: str = '', weights: str = 'covariance',
              max_ci: float = MAX_CI, min_coherence: float = MIN_COHERENCE,
              friction_correction: bool = True) -> Identification:
-    """The identification of ``config.name`` from a run record; never raises on a poor fit."""
+    """The identification of ``config.name`` from a run record.
+
+    A poor but fittable record gives an :class:`Identification` with its refusals; a
+    record that cannot be fitted at all (aborted, no response) raises ``FitError``.
+    """
     if data.get('abort_reason'):
         raise fitting.FitError(f'the run was aborted: {data["abort_reason"]}')
     friction = record_friction(data)
@@ -116,9 +120,15 @@ def identify(data: dict, config: JointParams, pose: str = '', weights: str = 'co
                  stiffness=config.stiffness, spring_damping=config.spring_damping,
                  motor_damping=config.motor_damping, link_damping=config.link_damping,
                  transport_delay_s=0.0)
-    result = fitting.fit_two_inertia(measured, config.gear_ratio, float(data['period']),
-                                     start, weights=weights)
-    ident = Identification(config.name, pose, measured, result, friction)
+    refusals = []
+    try:
+        result = fitting.fit_two_inertia(measured, config.gear_ratio, float(data['period']),
+                                         start, weights=weights)
+    except fitting.FitError as exc:   # no clear peaks: fit from the config, and refuse
+        refusals.append(str(exc))
+        result = fitting.fit_two_inertia(measured, config.gear_ratio, float(data['period']),
+                                         start, weights=weights, from_peaks=False)
+    ident = Identification(config.name, pose, measured, result, friction, refusals)
     ident.values = dict(result.values)
     ident.ci95 = dict(result.ci95)
     if friction is not None:

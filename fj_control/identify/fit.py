@@ -148,6 +148,10 @@ def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
     else:
         raise FitError(f"weights must be 'covariance' or 'coherence', got {weights!r}")
     sigma = np.maximum(sigma, 1e-4 * np.abs(frf.response))   # noise-free records
+    weight = np.where(np.isfinite(sigma) & (sigma > 0), math.sqrt(2.0) / sigma, 0.0)
+    if np.count_nonzero(weight) < len(PARAMETERS):
+        raise FitError('fewer informative lines than parameters: the output did not respond '
+                       'to the excitation (raise the amplitude)')
     free = tuple(p for p in PARAMETERS if p not in fixed)
 
     def unpack(z: np.ndarray) -> dict:
@@ -158,7 +162,7 @@ def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
 
     def residual(z: np.ndarray) -> np.ndarray:
         e = (frf.response - two_inertia_response(unpack(z), gear_ratio, frf.frequency,
-                                                  period)) * (math.sqrt(2.0) / sigma)
+                                                  period)) * weight
         return np.concatenate([e.real, e.imag])
 
     z0 = np.array([math.log(x0[p]) if p in _LOG else x0[p] for p in free])

@@ -102,9 +102,12 @@ def estimate(u: np.ndarray, y: np.ndarray, r: np.ndarray, n: int, lines: np.ndar
     var_y = np.sum(np.abs(dy) ** 2, axis=0) / (p - 1)
     var_u = np.sum(np.abs(du) ** 2, axis=0) / (p - 1)
     cov_yu = np.sum(dy * np.conj(du), axis=0) / (p - 1)
-    rel = (var_y / np.abs(y_mean) ** 2 + var_u / np.abs(u_mean) ** 2
-           - 2.0 * np.real(cov_yu / (y_mean * np.conj(u_mean)))) / p
-    sigma = np.abs(g) * np.sqrt(np.maximum(rel, 0.0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        rel = (var_y / np.abs(y_mean) ** 2 + var_u / np.abs(u_mean) ** 2
+               - 2.0 * np.real(cov_yu / (y_mean * np.conj(u_mean)))) / p
+        sigma = np.abs(g) * np.sqrt(np.maximum(rel, 0.0))
+    # a line the output never showed (e.g. below one encoder count) carries no information
+    sigma = np.where(np.isfinite(sigma) & (np.abs(y_mean) > 0), sigma, np.inf)
     s_yy = np.mean(np.abs(yk) ** 2, axis=0)
     s_rr = np.mean(np.abs(rk) ** 2, axis=0)
     gamma2 = np.abs(s_yr) ** 2 / np.maximum(s_yy * s_rr, 1e-300)
