@@ -49,7 +49,7 @@ class Identification:
                 continue
             lo, hi = self.ci95[name]
             value = self.values[name]
-            if name in GATED or 0.5 * (hi - lo) <= MAX_CI_WRITTEN * abs(value):
+            if name in GATED or 0.5 * (hi - lo) <= MAX_CI_WRITTEN * abs(value):  # nan: no
                 out[name] = float(value)
         return out
 
@@ -135,11 +135,17 @@ def identify(data: dict, config: JointParams, pose: str = '', weights: str = 'co
         ident.values['coulomb_friction'] = max(friction.coulomb, 0.0)
         ident.ci95['coulomb_friction'] = friction.coulomb_ci95
     for name in GATED:
-        half = result.relative_halfwidth(name)
+        half = result.relative_halfwidth(name)   # nan on a bound: refused
         if not half <= max_ci:
             ident.refusals.append(
                 f'the 95 % interval of {name} is +-{100 * half:.1f} % (> {100 * max_ci:g} %): '
                 f'raise the amplitude or the number of periods')
+    ratio = result.values['link_inertia'] / config.link_inertia
+    lo, hi = config.inertia_range
+    if not 0.5 * lo <= ratio <= 2.0 * hi:
+        ident.refusals.append(
+            f'identified J_L is {ratio:.3g} x the config\'s, far outside its inertia range '
+            f'[{lo:g}, {hi:g}]: check the pose and the band (a resonance may be missed)')
     fa, fr = result.values['antiresonance_hz'], result.values['resonance_hz']
     band = (measured.frequency >= 0.7 * fa) & (measured.frequency <= 1.3 * fr)
     if not np.any(band):

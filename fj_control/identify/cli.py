@@ -129,8 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     rows, accepted, idents = [], {}, []
     for pose in poses:
         label = '' if pose is None else 'q=' + ','.join(f'{q:g}' for q in pose)
+        run_config, run_joint = config, config_joint
+        if getattr(args, 'plant', '') == 'coupled':
+            from .pose import config_at_pose
+            run_config = config_at_pose(config, pose)
+            run_joint = run_config.joints[config.names.index(args.joint)]
         try:
-            run = run_one(args, config, true_robot, settings, pose)
+            run = run_one(args, run_config, true_robot, settings, pose)
         except RefusedError as exc:
             print(f'fj-identify: refused: {exc}', file=sys.stderr)
             return 3
@@ -141,15 +146,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f'fj-identify: aborted: {run.abort_reason}', file=sys.stderr)
             return 4
         try:
-            ident = analysis.identify(data, config_joint, pose=label)
+            ident = analysis.identify(data, run_joint, pose=label)
         except FitError as exc:
             print(f'fj-identify: no fit: {exc}', file=sys.stderr)
             return 5
         pose_truth = truth
         if pose is not None and args.command == 'sim' and args.plant == 'coupled':
             from .pose import model_inertia
-            pose_truth = dict(truth, link_inertia=model_inertia(true_robot, pose, args.joint))
-        report(ident, config_joint, out, pose_truth, rows, '' if pose is None else f'pose{len(idents)}')
+            import dataclasses
+            true_joint = true_robot.joints[true_robot.names.index(args.joint)]
+            pose_truth = output.joint_truth(dataclasses.replace(
+                true_joint, link_inertia=model_inertia(true_robot, pose, args.joint)))
+        report(ident, run_joint, out, pose_truth, rows,
+               '' if pose is None else f'pose{len(idents)}')
         idents.append((pose, ident))
         if ident.accepted:
             accepted = ident.written()

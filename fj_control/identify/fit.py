@@ -120,38 +120,13 @@ def peak_start(frf: Frf, gear_ratio: float, fallback: dict) -> dict:
     return start
 
 
-def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
-                    fixed: tuple[str, ...] = (), weights: str = 'covariance',
-                    from_peaks: bool = True) -> FitResult:
-    """Weighted least squares of the two-inertia model to ``frf`` (theta_m / tau).
-
-    ``start`` holds every name of :data:`PARAMETERS` (e.g. the config's joint, delay 0);
-    ``fixed`` names keep their start value. ``weights``: ``'covariance'`` (1 / sigma of
-    the FRF from the period-to-period scatter) or ``'coherence'`` (``sigma = |G|
-    sqrt((1 - gamma^2) / (2 P gamma^2))``, Bendat & Piersol eq. 9.90).
-    """
-    missing = [p for p in PARAMETERS if p not in start]
-    if missing:
-        raise FitError(f'start values missing for {missing}')
-    if len(frf.frequency) < len(PARAMETERS):
-        raise FitError(f'{len(frf.frequency)} lines are too few for {len(PARAMETERS)} '
-                       f'parameters: lengthen the period or widen the band')
-    x0 = peak_start(frf, gear_ratio, start) if from_peaks else dict(start)
+def _solve(frf: Frf, gear_ratio: float, period: float, start: dict, x0: dict,
+           fixed: tuple, weight: np.ndarray):
+    """One trust-region least-squares run from ``x0``; returns (solution, unpack)."""
+    x0 = dict(x0)
     for name in _LOG:
         if not x0[name] > 0:
             x0[name] = max(start[name], 1e-9) if start[name] > 0 else 1e-9
-    if weights == 'covariance':
-        sigma = frf.sigma.copy()
-    elif weights == 'coherence':
-        g2 = np.clip(frf.coherence, 1e-9, 1 - 1e-12)
-        sigma = np.abs(frf.response) * np.sqrt((1 - g2) / (2 * frf.periods * g2))
-    else:
-        raise FitError(f"weights must be 'covariance' or 'coherence', got {weights!r}")
-    sigma = np.maximum(sigma, 1e-4 * np.abs(frf.response))   # noise-free records
-    weight = np.where(np.isfinite(sigma) & (sigma > 0), math.sqrt(2.0) / sigma, 0.0)
-    if np.count_nonzero(weight) < len(PARAMETERS):
-        raise FitError('fewer informative lines than parameters: the output did not respond '
-                       'to the excitation (raise the amplitude)')
     free = tuple(p for p in PARAMETERS if p not in fixed)
 
     def unpack(z: np.ndarray) -> dict:
@@ -171,6 +146,47 @@ def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
     z0 = np.clip(z0, lower + 1e-9, upper - 1e-9)
     sol = least_squares(residual, z0, bounds=(lower, upper), x_scale='jac', method='trf',
                         xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+    return sol, unpack
+
+
+def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
+                    fixed: tuple[str, ...] = (), weights: str = 'covariance',
+                    from_peaks: bool = True) -> FitResult:
+    """Weighted least squares of the two-inertia model to ``frf`` (theta_m / tau).
+
+    ``start`` holds every name of :data:`PARAMETERS` (e.g. the config's joint, delay 0);
+    ``fixed`` names keep their start value. ``weights``: ``'covariance'`` (1 / sigma of
+    the FRF from the period-to-period scatter) or ``'coherence'`` (``sigma = |G|
+    sqrt((1 - gamma^2) / (2 P gamma^2))``, Bendat & Piersol eq. 9.90).
+    """
+    missing = [p for p in PARAMETERS if p not in start]
+    if missing:
+        raise FitError(f'start values missing for {missing}')
+    if len(frf.frequency) < len(PARAMETERS):
+        raise FitError(f'{len(frf.frequency)} lines are too few for {len(PARAMETERS)} '
+                       f'parameters: lengthen the period or widen the band')
+    if weights == 'covariance':
+        sigma = frf.sigma.copy()
+    elif weights == 'coherence':
+        g2 = np.clip(frf.coherence, 1e-9, 1 - 1e-12)
+        sigma = np.abs(frf.response) * np.sqrt((1 - g2) / (2 * frf.periods * g2))
+    else:
+        raise FitError(f"weights must be 'covariance' or 'coherence', got {weights!r}")
+    sigma = np.maximum(sigma, 1e-4 * np.abs(frf.response))   # noise-free records
+    weight = np.where(np.isfinite(sigma) & (sigma > 0), math.sqrt(2.0) / sigma, 0.0)
+    if np.count_nonzero(weight) < len(PARAMETERS):
+        raise FitError('fewer informative lines than parameters: the output did not respond '
+                       'to the excitation (raise the amplitude)')
+    starts = [dict(start)]
+    if from_peaks:
+        starts.insert(0, peak_start(frf, gear_ratio, start))
+    best = None
+    for x0 in starts:   # from the peaks and from the config: keep the better optimum
+        sol, unpack = _solve(frf, gear_ratio, period, start, x0, fixed, weight)
+        if best is None or sol.cost < best[0].cost:
+            best = (sol, unpack)
+    sol, unpack = best
+    free = tuple(p for p in PARAMETERS if p not in fixed)
     values = unpack(sol.x)
     dof = len(sol.fun) - len(free)
     s2 = 2.0 * sol.cost / max(dof, 1)
@@ -183,6 +199,9 @@ def fit_two_inertia(frf: Frf, gear_ratio: float, period: float, start: dict,
             ci[name] = (values[name] * math.exp(-Z95 * sd[i]), values[name] * math.exp(Z95 * sd[i]))
         else:
             ci[name] = (values[name] - Z95 * sd[i], values[name] + Z95 * sd[i])
+    for i, name in enumerate(free):
+        if sol.active_mask[i] != 0:   # on a bound: the data did not determine it
+            ci[name] = (math.nan, math.nan)
     for name in fixed:
         ci[name] = (values[name], values[name])
     # the frequencies by the delta method in the log parameters

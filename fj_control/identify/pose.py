@@ -28,6 +28,16 @@ def hold_offset(config: RobotConfig, pose) -> np.ndarray:
     return GravityFeedforward(_model(), config.joints).torque(q)
 
 
+def config_at_pose(config: RobotConfig, pose) -> RobotConfig:
+    """The config with each axis's load inertia scaled to the model's ``M_ii(q)`` ratio (what
+    the gain server assumes at ``pose``): hold loop, pre-check and start values fit the pose."""
+    if pose is None:
+        return config
+    ratio = _model().inertia_ratio(np.asarray(pose, dtype=float))
+    return RobotConfig(joints=tuple(j.at_inertia(float(x)) for j, x in zip(config.joints, ratio)),
+                       controller=config.controller)
+
+
 def model_inertia(robot: RobotConfig, pose, joint: str, payload: float | None = None) -> float:
     """``M_ii(q)`` of the URDF model for ``joint`` [kg m^2]."""
     from fj_control.core.robot_model import JOINTS

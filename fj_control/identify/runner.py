@@ -32,6 +32,9 @@ from fj_msgs_py.validate import validate_joint_state  # noqa: E402
 from .experiment import Run, Settings  # noqa: E402
 
 NS_PER_S = 1_000_000_000
+#: Steady-time watchdog of a lockstep run [s]: the simulation may stall on a loaded
+#: machine without anything being wrong (real time keeps ``IdentifierNode``'s 2 s).
+LOCKSTEP_WATCHDOG_S = 60.0
 
 
 class IdentifierNode(Node):
@@ -124,7 +127,7 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
                           start_parameter_services=False)
         nodes.append(plant)
         ident = IdentifierNode(config, settings, offset=offset, context=context,
-                               start_parameter_services=False)
+                               watchdog_s=LOCKSTEP_WATCHDOG_S, start_parameter_services=False)
         nodes.append(ident)
         for node in nodes:
             executor.add_node(node)
