@@ -24,12 +24,16 @@ $(STAMP): requirements.txt setup.py
 
 # The main job: the sec. 4.1 step through the ROS nodes (lockstep), then the offline grid
 # with the peer methods and figures, and the sec. 4.2 path on the coupled six-axis plant,
-# offline (every method) and through the ROS nodes beside the offline run.
+# offline (every method) and through the ROS nodes beside the offline run. Last, axis 1 of
+# an example "true robot" identified through the plant node, and the sec. 4.1 step with
+# designs from the identified, the true and the config parameters (docs/identification.md).
 demo: $(STAMP)
 	$(BIN)/fj-sim joint-step --out $(OUT)
 	$(BIN)/fj-experiment joint-step --out $(OUT)
 	$(BIN)/fj-experiment path --out $(OUT)/path
 	$(BIN)/fj-sim path --out $(OUT)/path
+	$(BIN)/fj-identify sim --true-params config/examples/true_robot.yaml --joint axis1 \
+		--periods 4 --compare --out $(OUT)/identify
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test

@@ -165,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     output.write_csv(out / 'identification.csv', rows)
     if len(idents) > 1:
         from .pose import pose_table
-        print(pose_table(idents, config, args.joint))
+        print(pose_table(idents, config, args.joint,
+                         true_robot if getattr(args, 'plant', '') == 'coupled' else None))
     all_ok = all(i.accepted for _, i in idents)
     if all_ok and len(idents) == 1:
         output.write_identified(out / 'identified.yaml', {args.joint: accepted})

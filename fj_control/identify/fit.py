@@ -93,16 +93,22 @@ class FitResult:
 
 
 def peak_start(frf: Frf, gear_ratio: float, fallback: dict) -> dict:
-    """Start values from the anti-resonance (minimum of |w G|) and the resonance above it."""
+    """Start values from the anti-resonance and the resonance above it.
+
+    Both are read from the acceleration response ``|w^2 G|`` (1/J_tot below, 1/J_m above):
+    its minimum is the anti-resonance, its maximum above that the resonance. (The speed
+    response ``|w G|`` falls towards high frequency and may dip below a shallow
+    anti-resonance there.)
+    """
     f, g = frf.frequency, frf.response
-    speed = np.abs(2 * np.pi * f * g)
-    i_a = int(np.argmin(speed))
+    accel = np.abs((2 * np.pi * f) ** 2 * g)
+    i_a = int(np.argmin(accel))
     if i_a == 0 or i_a >= len(f) - 2:
         raise FitError(f'no anti-resonance inside the measured band {f[0]:.3g}-{f[-1]:.3g} Hz '
-                       f'(minimum of |G| at its edge): widen the band')
-    i_r = i_a + 1 + int(np.argmax(speed[i_a + 1:]))
+                       f'(minimum of |w^2 G| at its edge): widen the band')
+    i_r = i_a + 1 + int(np.argmax(accel[i_a + 1:]))
     if i_r >= len(f) - 1:
-        raise FitError(f'no resonance inside the measured band (maximum of |G| at '
+        raise FitError(f'no resonance inside the measured band (maximum of |w^2 G| at '
                        f'{f[-1]:.3g} Hz, its edge): widen the band upwards')
     wa, wr = 2 * np.pi * f[i_a], 2 * np.pi * f[i_r]
     low = f < 0.5 * f[i_a]

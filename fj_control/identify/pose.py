@@ -6,6 +6,14 @@ correction follows from ``M_ii(q) = M_ii^0(q) + m (d_i(q)^2) + ...``: with the m
 evaluated at two payload masses, ``M_ii`` is affine in the mass ``m`` (the payload's
 inertia scales with it), so the least-squares mass over the poses is
 ``m = m_0 + sum_q s_q (J_q - M_q) / sum_q s_q^2``, ``s_q = dM_ii(q)/dm``.
+
+Why ``J_L`` need not equal ``M_ii``: ``M_ii`` is the inertia with the other joints locked,
+but their joints are elastic too, and the hold loop keeps only their motors. A one-axis
+experiment sees the coupled modes (``M_ij``, the wrist's soft springs): what a two-inertia
+fit can find is the equivalent inertia of the linearised coupled plant,
+:func:`coupled_equivalent`, which fits the same model to the exact FRF of
+``M(q) s^2 q + g'(q) q = K (phi - q)`` (plus damping), ``r^2 J_m s^2 phi = r tau - K (phi - q)``
+with the other motors on the hold loop.
 """
 from __future__ import annotations
 
@@ -44,6 +52,62 @@ def model_inertia(robot: RobotConfig, pose, joint: str, payload: float | None = 
     return float(_model(payload).load_inertia(np.asarray(pose, dtype=float))[JOINTS.index(joint)])
 
 
+def coupled_equivalent(true_robot: RobotConfig, config: RobotConfig, pose, joint: str,
+                       band: tuple[float, float] = (3.0, 80.0), hold_bandwidth: float = 0.15,
+                       hold_damping: float = 0.8, period: float = 1e-3) -> dict:
+    """Two-inertia fit of the linearised coupled robot's FRF tau_i -> theta_m,i (module doc).
+
+    ``true_robot`` supplies the transmissions, ``config`` (at the pose) the hold loop of
+    the other axes, the URDF model ``M(q)`` and ``g'(q)`` (central differences).
+    """
+    from fj_control.core.robot_model import JOINTS
+    from .experiment import hold_gains
+    from .fit import FitError, fit_two_inertia
+    from .frf import Frf
+    q = np.asarray(pose, dtype=float)
+    model = _model()
+    i = JOINTS.index(joint)
+
+    def column(name):
+        return np.array([getattr(j, name) for j in true_robot.joints], dtype=float)
+    r, jm, bm = column('gear_ratio'), column('motor_inertia'), column('motor_damping')
+    k, ds, bl = column('stiffness'), column('spring_damping'), column('link_damping')
+    mass = model.mass_matrix(q)
+    h = 1e-6
+    stiff = np.array([(model.gravity(q + h * e) - model.gravity(q - h * e)) / (2 * h)
+                      for e in np.eye(6)]).T
+    at_pose = config_at_pose(config, q)
+    gains = hold_gains(at_pose.joints, hold_bandwidth, hold_damping)
+    others = np.where(np.arange(6) == i, 0.0, 1.0)
+    f = np.arange(band[0], band[1], 0.5)
+    g = np.empty(len(f), dtype=complex)
+    for n, fk in enumerate(f):
+        s = 2j * np.pi * fk
+        spring = np.diag(k + ds * s)
+        a = np.zeros((12, 12), dtype=complex)
+        a[:6, :6] = mass * s * s + stiff + np.diag(bl * s) + spring
+        a[:6, 6:] = -spring
+        a[6:, :6] = -spring
+        a[6:, 6:] = np.diag(r * r * (jm * s * s + bm * s + others * (gains.kp + gains.kd * s))
+                            + k + ds * s)
+        b = np.zeros(12, dtype=complex)
+        b[6 + i] = r[i]
+        g[n] = r[i] * np.linalg.solve(a, b)[6 + i]
+    g *= (1 - np.exp(-2j * np.pi * f * period)) / (2j * np.pi * f * period)
+    ones = np.ones(len(f))
+    measured = Frf(f, g, 0.01 * np.abs(g), ones, ones, ones, 5)
+    j = at_pose.joints[i]
+    start = dict(motor_inertia=j.motor_inertia, link_inertia=j.link_inertia,
+                 stiffness=j.stiffness, spring_damping=j.spring_damping,
+                 motor_damping=j.motor_damping, link_damping=j.link_damping,
+                 transport_delay_s=0.0)
+    try:
+        result = fit_two_inertia(measured, r[i], period, start)
+    except FitError:
+        result = fit_two_inertia(measured, r[i], period, start, from_peaks=False)
+    return result.values
+
+
 def payload_correction(poses: Sequence, identified: Sequence[float], joint: str,
                        nominal_mass: float | None = None) -> tuple[float, np.ndarray]:
     """Least-squares payload mass from identified J_L at the poses (module docstring);
@@ -63,16 +127,21 @@ def payload_correction(poses: Sequence, identified: Sequence[float], joint: str,
     return m0 + dm, m_base + slope * dm
 
 
-def pose_table(idents, config: RobotConfig, joint: str) -> str:
-    """J_L per pose against M_ii(q), ratio, and the payload correction."""
+def pose_table(idents, config: RobotConfig, joint: str,
+               true_robot: RobotConfig | None = None) -> str:
+    """J_L per pose against M_ii(q), ratio, and the payload correction; with ``true_robot``
+    also the two-inertia equivalent of the linearised coupled plant."""
     poses = [p for p, _ in idents]
     values = [i.values['link_inertia'] for _, i in idents]
-    lines = ['| pose | J_L identified | 95 % CI | M_ii(q) model | ratio |', '|---|---|---|---|---|']
+    lines = ['| pose | J_L identified | 95 % CI | M_ii(q) model | ratio | coupled linear '
+             'equivalent | ratio |', '|---|---|---|---|---|---|---|']
     for (pose, ident), jl in zip(idents, values):
         m = model_inertia(config, pose, joint)
         lo, hi = ident.ci95['link_inertia']
+        eq = (coupled_equivalent(true_robot, config, pose, joint)['link_inertia']
+              if true_robot is not None else float('nan'))
         lines.append(f'| {ident.pose} | {jl:.5g} | {lo:.5g} .. {hi:.5g} | {m:.5g} | '
-                     f'{jl / m:.4f} |')
+                     f'{jl / m:.4f} | {eq:.5g} | {jl / eq:.4f} |')
     mass, corrected = payload_correction(poses, values, joint)
     lines.append(f'\npayload correction from {len(poses)} poses: {mass:.4g} kg '
                  f'(model M_ii then {", ".join(f"{c:.5g}" for c in corrected)})')
