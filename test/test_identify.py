@@ -318,3 +318,19 @@ def test_csv_columns(tmp_path):
     lines = path.read_text().splitlines()
     assert lines[0] == 'joint,pose,parameter,value,ci95_low,ci95_high,unit'
     assert lines[1].startswith('axis1,,stiffness,2000000,1900000,2100000,N m/rad')
+
+
+def test_coherence_weights_recover_the_parameters():
+    truth = values_of(true_axis1())
+    f = np.arange(2, 121) * 0.5
+    g = fit.two_inertia_response(truth, AXIS1.gear_ratio, f, T)
+    rng = np.random.default_rng(11)
+    gamma2 = np.full(len(f), 0.995)
+    sigma = np.abs(g) * np.sqrt((1 - gamma2) / (2 * 10 * gamma2))
+    noisy = g + sigma / np.sqrt(2) * (rng.standard_normal(len(f)) + 1j * rng.standard_normal(len(f)))
+    m = frf.Frf(f, noisy, np.full(len(f), np.nan), gamma2, gamma2, gamma2, 10)
+    result = fit.fit_two_inertia(m, AXIS1.gear_ratio, T, values_of(AXIS1), weights='coherence')
+    for name in ('stiffness', 'link_inertia', 'motor_inertia'):
+        assert result.values[name] == pytest.approx(truth[name], rel=0.01)
+    with pytest.raises(fit.FitError, match='weights'):
+        fit.fit_two_inertia(m, AXIS1.gear_ratio, T, values_of(AXIS1), weights='h1')

@@ -50,6 +50,8 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument('--periods', type=int, default=8)
         s.add_argument('--period-s', type=float, default=2.0)
         s.add_argument('--max-excursion', type=float, default=0.1, help='[rad] link')
+        s.add_argument('--weights', default='covariance', choices=('covariance', 'coherence'),
+                       help='fit weights: 1/sigma from the period scatter, or from coherence')
         if name in ('sim', 'can'):
             s.add_argument('--true-params', type=Path, required=True)
         if name == 'sim':
@@ -146,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'fj-identify: aborted: {run.abort_reason}', file=sys.stderr)
             return 4
         try:
-            ident = analysis.identify(data, run_joint, pose=label)
+            ident = analysis.identify(data, run_joint, pose=label, weights=args.weights)
         except FitError as exc:
             print(f'fj-identify: no fit: {exc}', file=sys.stderr)
             return 5
