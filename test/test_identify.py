@@ -327,7 +327,8 @@ def test_coherence_weights_recover_the_parameters():
     rng = np.random.default_rng(11)
     gamma2 = np.full(len(f), 0.995)
     sigma = np.abs(g) * np.sqrt((1 - gamma2) / (2 * 10 * gamma2))
-    noisy = g + sigma / np.sqrt(2) * (rng.standard_normal(len(f)) + 1j * rng.standard_normal(len(f)))
+    noisy = g + sigma / np.sqrt(2) * (rng.standard_normal(len(f))
+                                     + 1j * rng.standard_normal(len(f)))
     m = frf.Frf(f, noisy, np.full(len(f), np.nan), gamma2, gamma2, gamma2, 10)
     result = fit.fit_two_inertia(m, AXIS1.gear_ratio, T, values_of(AXIS1), weights='coherence')
     for name in ('stiffness', 'link_inertia', 'motor_inertia'):

@@ -1,4 +1,4 @@
-"""Writers: ``identified.yaml`` (config/robot.yaml format), ``identification.csv``, the Bode figure."""
+"""Writers: ``identified.yaml`` (robot.yaml format), ``identification.csv``, the Bode figure."""
 from __future__ import annotations
 
 import csv
