@@ -335,3 +335,16 @@ def test_coherence_weights_recover_the_parameters():
         assert result.values[name] == pytest.approx(truth[name], rel=0.01)
     with pytest.raises(fit.FitError, match='weights'):
         fit.fit_two_inertia(m, AXIS1.gear_ratio, T, values_of(AXIS1), weights='h1')
+
+
+@pytest.mark.parametrize('kind, tol', [('chirp', 0.03), ('prbs', 0.10)])
+def test_chirp_and_prbs_runs_identify(kind, tol):
+    """Three 1 s periods: chirp as accurate as the multisine, PRBS (762-sample period,
+    binary levels) within 10 %."""
+    run = offline.run_offline([true_axis1(coulomb_friction=0.5)], [AXIS1], experiment.Settings(
+        joint='axis1', kind=kind, periods=3, period_s=1.0, friction_speeds=(0.01,)))
+    ident = analysis.identify(run.arrays(), AXIS1)
+    truth = output.joint_truth(true_axis1())
+    assert ident.accepted, ident.refusals
+    for name in ('stiffness', 'link_inertia', 'motor_inertia'):
+        assert ident.values[name] == pytest.approx(truth[name], rel=tol), name

@@ -90,3 +90,26 @@ def test_node_aborts_on_an_encoder_message_without_its_joints():
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+
+
+def test_gain_server_designs_from_identified_yaml(tmp_path):
+    """identified.yaml as an extra --params-file after robot.yaml: the node's robot has it."""
+    from fj_control.nodes.gain_server_node import GainServerNode
+    path = tmp_path / 'identified.yaml'
+    output.write_identified(path, {'axis1': {'stiffness': 1.9e6, 'link_inertia': 1357.0,
+                                             'motor_inertia': 0.00886}})
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = None
+    try:
+        node = GainServerNode(context=context, start_parameter_services=False, cli_args=[
+            '--ros-args', '--params-file', str(ROOT / 'config' / 'robot.yaml'),
+            '--params-file', str(path)])
+        axis1, axis2 = node.robot.joints[0], node.robot.joints[1]
+        assert (axis1.stiffness, axis1.link_inertia, axis1.motor_inertia) == \
+            (1.9e6, 1357.0, 0.00886)
+        assert axis1.gear_ratio == 200.0 and axis2 == load_robot().joints[1]
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
