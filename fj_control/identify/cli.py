@@ -164,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
         idents.append((pose, ident))
         if ident.accepted:
             accepted = ident.written()
+            if 'link_inertia' in accepted and run_joint.link_inertia != config_joint.link_inertia:
+                # config semantics: link_inertia at the nominal pose; back by the model's ratio
+                accepted['link_inertia'] *= config_joint.link_inertia / run_joint.link_inertia
     output.write_csv(out / 'identification.csv', rows)
     if len(idents) > 1:
         from .pose import pose_table
