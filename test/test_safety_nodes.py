@@ -134,7 +134,7 @@ def test_finding_3_infeasible_trajectories_are_rejected_naming_joint_time_and_qu
     drive = Drive(ros, probe, ctrl)
     drive.tick(1 * MS)
     drive.send(msg)
-    assert ctrl.last_rejection.startswith('infeasible: axis1 at t=')
+    assert 'rejected: infeasible: axis1 at t=' in ctrl.last_rejection
     assert quantity in ctrl.last_rejection
     assert ctrl.servo.reference.holding                 # nothing changed
     drive.tick(2 * MS)
