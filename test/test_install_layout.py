@@ -78,7 +78,9 @@ def test_each_executable_starts_and_exits_cleanly_on_sigint(prefix, tmp_path):
                                 stdout=log, stderr=subprocess.STDOUT)
         procs[name] = (proc, log)
     try:
-        deadline = time.monotonic() + 60.0
+        # a liveness bound, not a timing figure: seven executables import numpy/scipy/cvxpy/
+        # pinocchio at once on 2 cores, and a loaded machine took > 60 s (bench/ times start-up)
+        deadline = time.monotonic() + 240.0
         pending = set(procs)
         while pending and time.monotonic() < deadline:
             for name in list(pending):
