@@ -182,6 +182,10 @@ class ControllerNode(Node):
         self.create_timer(HANDOVER_PERIOD, self._take_prepared, clock=self._steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+        # --- FollowJointTrajectory (issue 14): nodes/follow_joint_trajectory.py ---
+        from fj_control.nodes.follow_joint_trajectory import FollowJointTrajectoryServer
+        self.follow_joint_trajectory = FollowJointTrajectoryServer(self, feasibility)
+        # ------------------------------------------------------------------------------
         self.get_logger().info(
             f'controller up: {n} joints, mode {mode}, period {self.servo.period * 1e3:g} ms, '
             f'watchdog {self.servo.watchdog.timeout * 1e3:g} ms steady time, transport delay '
@@ -227,6 +231,10 @@ class ControllerNode(Node):
             self._state_pub.publish(fill_labelled(self._state_msg, out.state))
         if self._worker.has_results:       # after the torque is out: never delays it
             self._take_prepared()
+        # --- FollowJointTrajectory (issue 14): nodes/follow_joint_trajectory.py ---
+        if not out.repeated:
+            self.follow_joint_trajectory.on_tick(out)
+        # ------------------------------------------------------------------------------
 
     def _on_trajectory(self, raw: bytes) -> None:
         """Serialized trajectory: size check, then to the worker (no decoding here)."""
@@ -310,6 +318,9 @@ class ControllerNode(Node):
             return
         if note:
             self.counters['trajectories_scaled'] += 1
+        # --- FollowJointTrajectory (issue 14): nodes/follow_joint_trajectory.py ---
+        self.follow_joint_trajectory.on_topic_trajectory()     # preempts the active goal
+        # ------------------------------------------------------------------------------
         self.get_logger().info(
             f'trajectory accepted: {len(plan.points.times)} points over '
             f'{plan.points.times[-1]:.3f} s, start '
@@ -348,9 +359,11 @@ class ControllerNode(Node):
                 self._torque_pub.wait_for_all_acked(Duration(seconds=0.1))
         finally:
             self._worker.stop()
+            self.follow_joint_trajectory.stop()   # FollowJointTrajectory (issue 14)
 
     def destroy_node(self):
         self._worker.stop()
+        self.follow_joint_trajectory.stop()       # FollowJointTrajectory (issue 14)
         return super().destroy_node()
 
     @staticmethod
