@@ -317,3 +317,42 @@ def test_a_partial_goal_moves_its_joint_and_the_others_hold(ros):
     assert np.all(reference[:, 0] == hold[0])           # axis1 never moved
     assert reference[-1, 1] == pytest.approx(0.04, abs=1e-12)
     assert ticks >= 300
+
+
+# ------------------------------------------------- sec. 4.1: the action = the topic ---
+
+def _step_run(ros, through_action: bool):
+    """The sec. 4.1 step (axis 1's jerk-limited reference, dense points, explicit start
+    stamp) on both joints through the topic or the action, lockstep with a JointPlant;
+    (torques, states, response) over the step's 2001 ticks from the start."""
+    from fj_control import bringup
+    from fj_control import experiment as ex
+    ref = ex.axis_reference(TWO.joints[0], TWO.controller.period, ex.DEFAULT_JERK)
+    start = BASE + 20 * MS
+    message = bringup.reference_message(list(NAMES), ref, start)
+    rig = Rig(ros, mode='robust', robust_gain_override=[0.05])
+    result = None
+    if through_action:
+        result = rig.send(goal(message))
+        rig.settle()
+    else:
+        rig.drive.send(message, accepted=True)
+    while rig.stamp < start + len(ref.t) * MS:
+        rig.tick()
+    response = None
+    if result is not None:
+        response = rig.wait(result)
+    for node in list(ros.executor.get_nodes()):
+        ros.executor.remove_node(node)
+    return np.array(rig.torques), np.array(rig.states), response
+
+
+def test_the_joint_step_through_the_action_gives_the_numbers_of_the_topic(ros):
+    torques_topic, states_topic, _ = _step_run(ros, through_action=False)
+    torques_action, states_action, response = _step_run(ros, through_action=True)
+    assert response.status == SUCCEEDED, response.result.error_string
+    assert len(torques_topic) == len(torques_action) > 2000
+    assert np.array_equal(torques_action, torques_topic)           # bit for bit
+    assert np.array_equal(states_action, states_topic)
+    assert states_topic[:, 0, 0].min() == pytest.approx(-np.radians(10.0), abs=1e-12)
+    assert np.abs(torques_topic).max() > 1.0                         # a real move ran
