@@ -212,7 +212,8 @@ def test_a_path_tolerance_violation_aborts_and_the_reference_stops_jerk_limited(
     jerk = np.diff(reference[-650:], 3, axis=0) / 1e-3 ** 3
     # the quintic move's own jerk before the stop, ruckig's bound during it
     stop = jerk[len(jerk) - 600 + 10:]
-    assert np.all(np.abs(stop) <= 1.05 * MAX_JERK), np.abs(stop).max(axis=0)
+    peak = np.abs(stop).max(axis=0)
+    assert np.all(peak <= MAX_JERK * (1 + 1e-6)) and np.all(peak >= 0.99 * MAX_JERK), peak
 
 
 def test_a_goal_not_reached_in_goal_time_aborts_with_goal_tolerance_violated(ros):
@@ -247,9 +248,10 @@ def test_cancel_stops_jerk_limited_holds_and_ends_canceled(ros):
     assert 0.05 < reference[-1, 0] < 0.3                  # stopped short of the goal
     assert ticks > 10                                    # the lead plus the stop
     jerk = np.diff(reference[-ticks - 3:], 3, axis=0) / 1e-3 ** 3
-    assert np.all(np.abs(jerk[12:]) <= 1.05 * MAX_JERK), np.abs(jerk).max(axis=0)
+    peak = np.abs(jerk[12:]).max(axis=0)          # after the lead: the stop, time-optimal
+    assert np.all(peak <= MAX_JERK * (1 + 1e-6)) and np.all(peak >= 0.99 * MAX_JERK), peak
     acceleration = np.diff(reference[-ticks:], 2, axis=0) / 1e-3 ** 2
-    assert np.all(np.abs(acceleration[12:]) <= 1.05 * np.maximum(
+    assert np.all(np.abs(acceleration[12:]) <= (1 + 1e-6) * np.maximum(
         MAX_ACCELERATION, np.abs(acceleration[0])))
     for _ in range(20):
         rig.tick()
@@ -356,3 +358,19 @@ def test_the_joint_step_through_the_action_gives_the_numbers_of_the_topic(ros):
     assert np.array_equal(states_action, states_topic)
     assert states_topic[:, 0, 0].min() == pytest.approx(-np.radians(10.0), abs=1e-12)
     assert np.abs(torques_topic).max() > 1.0                         # a real move ran
+
+
+# ------------------------------------------------------------------------ faults ---
+
+def test_a_controller_fault_aborts_the_goal_and_the_torque_is_zero(ros):
+    rig = Rig(ros, stuck=True)
+    result = rig.send(goal(move(goal=(0.1, -0.1), duration=0.5)))
+    rig.settle()
+    for _ in range(20):
+        rig.tick()
+    rig.drive.tick(rig.stamp, position=(2.0, 0.0))    # an implausible jump: the fault
+    response = rig.wait(result)
+    assert response.status == ABORTED
+    assert response.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED
+    assert 'controller fault: encoder of joint axis1 jumped' in response.result.error_string
+    assert np.all(np.asarray(rig.probe.torques[-1].effort) == 0.0)
