@@ -189,13 +189,17 @@ class FollowJointTrajectoryServer:
     # --- the worker thread -------------------------------------------------------------
 
     def _prepare(self, job) -> tuple:
-        """Worker thread: a goal or a stop to a prepared plan; never raises GoalRejected."""
-        if isinstance(job, _StopJob):
-            return self._prepare_stop(job), ''
+        """Worker thread: a goal or a stop to a prepared plan; never raises (a rejection or
+        any exception becomes the result's code and message)."""
         try:
+            if isinstance(job, _StopJob):
+                return self._prepare_stop(job), ''
             return self._prepare_goal(job), ''
         except gt.GoalRejected as rejected:
             return _Prepared(job, rejected.code, rejected.message), ''
+        except Exception as exc:  # noqa: BLE001 - e.g. ruckig failing: the goal still ends
+            return _Prepared(job, gt.INVALID_GOAL,
+                             f'not prepared: {type(exc).__name__}: {exc}'), ''
 
     def _prepare_goal(self, job: _GoalJob) -> _Prepared:
         request = job.request
@@ -367,8 +371,11 @@ class FollowJointTrajectoryServer:
         goal = prepared.job.goal
         if prepared.job.epoch != self._epoch:
             return                                   # a goal or the topic took over meanwhile
-        if prepared.code != gt.SUCCESSFUL:
+        if prepared.code != gt.SUCCESSFUL:    # the trajectory runs on to its end
             self.node.get_logger().error(f'stop failed: {prepared.message}')
+            if goal is not None:
+                reference = self.servo.reference
+                goal.stop_end_ns = reference.end_ns or reference.last_tick_ns or 0
             return
         if prepared.plan is None:                    # already at rest
             if goal is not None:
