@@ -27,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from fj_control.core.kernels import choose_kernel
 from fj_control.core.model import plant_matrices, zoh
 from fj_control.core.params import JointParams
 
@@ -64,10 +65,16 @@ class PlantReadings:
 
 
 class JointPlant(PlantReadings):
-    """Simulated joints; ``step(torque)`` advances one control period for all of them."""
+    """Simulated joints; ``step(torque)`` advances one control period for all of them.
+
+    ``kernel`` (``'numba'``/``'numpy'``, default ``$FJ_KERNEL`` or numba when present)
+    picks the compiled step (``plant_kernels.joint_plant_step``) or the numpy one here,
+    the reference; the two agree to 1e-9 rad (``test_kernels``).
+    """
 
     def __init__(self, joints: Sequence[JointParams], period: float = 1e-3, substeps: int = 4,
-                 quantise: bool = True):
+                 quantise: bool = True, kernel: str | None = None):
+        self.kernel = choose_kernel(kernel)
         self.n = len(joints)
         self.period = period
         self.substeps = int(substeps)
@@ -109,6 +116,8 @@ class JointPlant(PlantReadings):
     def step(self, torque: np.ndarray) -> None:
         """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period, friction
         implicit per fine step (module docstring)."""
+        if self.kernel == 'numba' and self._compiled_step(torque):
+            return
         tau = np.asarray(torque, dtype=float)
         if not math.isfinite(tau.sum()):   # a finite sum: nothing to replace
             tau = np.nan_to_num(tau)
@@ -129,3 +138,23 @@ class JointPlant(PlantReadings):
                 x[held, 0] = start[held, 0]
         self.x = x
         self.time += self.period
+
+    def _compiled_step(self, torque) -> bool:
+        """The step by ``plant_kernels.joint_plant_step``; False (nothing changed) when the
+        torque is not an (N,) array or the state is not the plain (N, 4) float array."""
+        from .plant_kernels import joint_plant_step
+        tau = np.asarray(torque, dtype=float)
+        if tau.shape != (self.n,):
+            if tau.size != 1 and tau.shape != (1,):
+                return False
+            tau = np.full(self.n, float(tau.reshape(-1)[0]))
+        x = self.x
+        if type(x) is not np.ndarray or x.shape != (self.n, 4) or x.dtype != np.float64:
+            return False
+        x = x.copy()     # the numpy step binds a new array too: nobody's x is written to
+        applied = np.empty(self.n)
+        joint_plant_step(x, self.phi, self.gam, self._stop_gain, self.friction, self.limit,
+                         tau, self.substeps, applied)
+        self.x, self.applied_torque = x, applied
+        self.time += self.period
+        return True

@@ -41,6 +41,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import kernels
 from .input_modification import modified_reference
 from .model import observer_matrices, zoh
 from .observer import discrete_poles, observer_gain, poles_from_spec
@@ -92,6 +93,9 @@ DESIGN_FIELDS = (('phi', (5, 5)), ('gamma', (5,)), ('obs_gain', (5,)), ('k', (5,
                  ('disturbance', ()), ('slope', ()), ('modification', ()), ('robust_gain', ()),
                  ('limit', ()))
 _get_design = operator.attrgetter(*(name for name, _ in DESIGN_FIELDS))
+#: The state arrays the compiled tick updates in place.
+_STATE = ('x_hat', 'torque', 'pending', 'iota', 'theta_f', 's', 'fault')
+_get_state_arrays = operator.attrgetter(*_STATE)
 
 
 class _Derived:
@@ -148,11 +152,19 @@ class JointController:
     ``modification``, ``robust_gain``, ``feedforward``, ``slope``, ``limit``) may be changed
     in place or replaced at any time; the next ``step`` uses the new numbers. (From then on
     they are views of one buffer: an array assigned to one is copied, not aliased.)
+
+    ``kernel`` (``'numba'`` or ``'numpy'``; default ``$FJ_KERNEL``, else numba when
+    present, :func:`kernels.choose_kernel`) picks the implementation of the tick: the
+    compiled :func:`kernels.controller_tick` or the numpy code here, the reference (the
+    two agree to 1e-9 rad, ``test_kernels``). The compiled tick updates the state arrays
+    (``x_hat``, ``torque``, ``iota``, ...) in place where the numpy tick rebinds them to
+    new arrays; an array assigned to one of them is copied first, never written to.
     """
 
     def __init__(self, designs: Sequence[JointDesign], modification: Sequence[float],
                  robust_gain: Sequence[float], feedforward: Sequence[float] | float = 0.0,
-                 transport_delay: int = 0):
+                 transport_delay: int = 0, kernel: str | None = None):
+        self.kernel = kernels.choose_kernel(kernel)
         self.n = len(designs)
         self.period = designs[0].period
         if transport_delay not in (0, 1):
@@ -178,6 +190,7 @@ class JointController:
         self.fault = np.zeros(self.n, dtype=bool)
         self.reset(np.zeros(self.n))
         self._derived = _Derived(self)
+        self._owned: tuple = ()
 
     def set_robust_gain(self, gain: np.ndarray) -> None:
         """Replace the robust gains k (all joints at once)."""
@@ -243,6 +256,11 @@ class JointController:
         derived = self._derived
         if not derived.current(self):
             derived = self._derived = _Derived(self)
+        if self.kernel == 'numba':
+            out = self._compiled_tick(derived, motor_angle, ref_position, ref_velocity,
+                                      ref_acceleration, ref_jerk, torque_offset)
+            if out is not None:
+                return out
         if self.transport_delay:
             return self._delayed_tick(derived, motor_angle, ref_position, ref_velocity,
                                       ref_acceleration, ref_jerk, torque_offset)
@@ -253,6 +271,43 @@ class JointController:
                 return out
         return self._full_tick(derived, motor_angle, ref_position, ref_velocity,
                                ref_acceleration, ref_jerk, torque_offset)
+
+    _STATE = _STATE
+
+    def _own_state(self) -> bool:
+        """Copy the state arrays into fresh C-ordered arrays of this controller's own (the
+        compiled tick writes to them); False if one has the wrong shape."""
+        n, owned = self.n, []
+        for name, value in zip(self._STATE, _get_state_arrays(self)):
+            shape, dtype = ((n, 5), float) if name == 'x_hat' else \
+                ((n,), bool) if name == 'fault' else ((n,), float)
+            value = np.array(value, dtype=dtype, order='C')
+            if value.shape != shape:
+                return False
+            setattr(self, name, value)
+            owned.append(value)
+        self._owned = tuple(owned)
+        return True
+
+    def _compiled_tick(self, derived, motor_angle, ref_position, ref_velocity,
+                       ref_acceleration, ref_jerk, torque_offset):
+        """:func:`kernels.controller_tick`; None (nothing changed) to take the numpy path:
+        inputs that are not scalars or 1-D, or widths that do not broadcast."""
+        if any(map(operator.is_not, _get_state_arrays(self), self._owned)) or \
+                len(self._owned) != len(self._STATE):
+            if not self._own_state():
+                return None
+        arg = kernels.kernel_argument
+        inputs = (arg(motor_angle), arg(ref_position), arg(ref_velocity),
+                  arg(ref_acceleration), arg(ref_jerk), arg(torque_offset))
+        if any(v is None for v in inputs) or np.shape(self.theta_m0) != (self.n,):
+            return None
+        out = np.empty(self.n)
+        if not kernels.controller_tick(derived.buffer, self.period, self.transport_delay,
+                                       *self._owned[:4], self.theta_m0, *self._owned[4:],
+                                       *inputs, out):
+            return None
+        return out
 
     def _observe(self, motor_angle):
         """Step 1: predict with the applied torque, correct with the encoder angle."""
