@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from fj_control.core.kernels import HAVE_NUMBA
+from fj_control.core.kernels import HAVE_NUMBA, controller_tick
 
 if HAVE_NUMBA:
     from numba import njit
@@ -62,3 +62,31 @@ if HAVE_NUMBA:
                     if held:
                         x0 = start0
             x[j, 0], x[j, 1], x[j, 2], x[j, 3] = x0, x1, x2, x3
+
+    @njit(cache=True)
+    def closed_loop(buf, period, delay, x_hat, torque, pending, iota, theta_m0, theta_f, s,
+                    fault, position, velocity, acceleration, jerk, offset, x, phi, gam,
+                    stop_gain, friction, limit, substeps, quantise, step_size, link, applied):
+        """``steps`` ticks of controller and plant, as the loop ::
+
+            for t in range(steps):
+                tau = ctrl.step(plant.measured_motor_angle, position[t], velocity[t],
+                                acceleration[t], jerk[t], offset[t])
+                plant.step(tau); link[t] = plant.link_angle; applied[t] = plant.applied_torque
+
+        in one call (:func:`controller_tick`, :func:`joint_plant_step`); the references
+        and offsets are (steps, N), the states are updated in place."""
+        n = x.shape[0]
+        y = np.empty(n)
+        tau = np.empty(n)
+        for t in range(position.shape[0]):
+            for j in range(n):
+                y[j] = math.floor(x[j, 0] / step_size[j]) * step_size[j] if quantise \
+                    else x[j, 0]
+            controller_tick(buf, period, delay, x_hat, torque, pending, iota, theta_m0,
+                            theta_f, s, fault, y, position[t], velocity[t], acceleration[t],
+                            jerk[t], offset[t], tau)
+            joint_plant_step(x, phi, gam, stop_gain, friction, limit, tau, substeps,
+                             applied[t])
+            for j in range(n):
+                link[t, j] = x[j, 2]

@@ -191,6 +191,8 @@ class JointController:
         self.reset(np.zeros(self.n))
         self._derived = _Derived(self)
         self._owned: tuple = ()
+        if self.kernel == 'numba':
+            kernels.warm_up()
 
     def set_robust_gain(self, gain: np.ndarray) -> None:
         """Replace the robust gains k (all joints at once)."""

@@ -195,6 +195,32 @@ if HAVE_NUMBA:
         return True
 
 
+else:   # pragma: no cover
+    controller_tick = None
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Load (or compile) the controller tick for the argument types a tick usually has, so
+    that the first real tick does not pay it (once per process; a no-op without numba)."""
+    global _warm
+    if _warm or not HAVE_NUMBA:
+        return
+    n = 1
+    buf = np.zeros((n, DESIGN_WIDTH))
+    buf[:, [R, STIFFNESS]] = 1.0
+    arrays = lambda: (np.zeros((n, 5)), np.zeros(n), np.zeros(n), np.zeros(n))   # noqa: E731
+    z = np.zeros(n)
+    for jerk, offset in ((0.0, 0.0), (z, 0.0), (z, z)):
+        x_hat, torque, pending, iota = arrays()
+        controller_tick(buf, 1e-3, 0, x_hat, torque, pending, iota, z, np.zeros(n),
+                        np.zeros(n), np.zeros(n, dtype=bool), z, z, z, z, jerk, offset,
+                        np.empty(n))
+    _warm = True
+
+
 def kernel_argument(value):
     """``value`` as the compiled kernels take it (a float or a 1-D float64 array), or None
     when it is neither scalar nor 1-D (the caller then takes the numpy path)."""
