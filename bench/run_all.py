@@ -85,9 +85,16 @@ def table(m: dict) -> str:
                      f'{_med(loop) / _med(vec):.2f}x the loop, {_med(prev) / _med(vec):.2f}x '
                      f'the previous'))
     off = m['offline']
-    rows.append(('offline sim, 6 joints at 1 kHz [x real time]', f'{_med(off["today"]):.1f}',
-                 _spread(off['today']), f'previous steps {_med(off["previous"]):.1f}',
-                 f'3 runs of 2 s; target {TARGETS["offline_rtf"]:g}'))
+    rows.append(('offline sim, 6 joints at 1 kHz, tick by tick [x real time]',
+                 f'{_med(off["today"]):.1f}', _spread(off['today']),
+                 f'numpy kernels {_med(off["numpy"]):.1f}; previous steps '
+                 f'{_med(off["previous"]):.1f}',
+                 f'3 runs of 2 s; compiled (numba) kernels, bit-identical to numpy'))
+    rows.append(('offline sim, 6 joints at 1 kHz, fused loop [x real time]',
+                 f'{_med(off["fused"]):.0f}', _spread(off['fused'], 0),
+                 f'numpy kernels {_med(off["numpy"]):.1f} '
+                 f'({_med(off["fused"]) / _med(off["numpy"]):.0f}x)',
+                 f'run_closed_loop, one compiled call; target {TARGETS["offline_rtf"]:g}'))
     b = m['batched']
     rows.append((f'offline sec. 4.1 grid, batched ({b["cases"]} joints) [joint-s per s]',
                  f'{_med(b["joint_sim_s_per_wall_s"]):.0f}',
@@ -187,6 +194,8 @@ def headline(m: dict) -> dict:
         'core_step_1j_us_median': _med(m['core'][(1, 'robust')]['vectorised']),
         'core_step_1j_baseline_us_median': _med(m['core'][(1, 'robust')]['per_joint']),
         'offline_previous_realtime_factor': _med(m['offline']['previous']),
+        'offline_numpy_realtime_factor': _med(m['offline']['numpy']),
+        'offline_fused_realtime_factor': _med(m['offline']['fused']),
         'offline_batched_joint_s_per_s': _med(m['batched']['joint_sim_s_per_wall_s']),
         'robot_coupled_realtime_factor': m['robot']['rtf'],
         'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],

@@ -2,7 +2,9 @@
 
 * **6 joints**: ``JointController`` (mode robust) on ``JointPlant`` (4 exact substeps,
   friction, quantisation) following a slow sine, one tick at a time as a robot's
-  controller would run; today's steps beside the steps of before the benchmark issue.
+  controller would run, with the default (compiled, numba) kernels, with the numpy
+  kernels (the reference), and with the steps of before the benchmark issue; and the same
+  loop as one compiled call (``fj_plant_sim.closed_loop.run_closed_loop``, ``fused``).
 * **batched sec. 4.1**: the joint-step grid of ``fj-experiment`` (every pose, corner and
   method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
   seconds per wall second.
@@ -21,6 +23,9 @@ import time
 
 from fj_control import experiment as ex
 from fj_control.core.params import RobotConfig, load_robot
+import numpy as np
+
+from fj_plant_sim.closed_loop import run_closed_loop
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from fj_plant_sim.joint_plant import JointPlant
 
@@ -36,15 +41,27 @@ def _loop(ctrl_step, plant_step, plant, inputs) -> float:
 
 
 def offline(robot: RobotConfig | None = None, seconds: float = 2.0, repeats: int = 3) -> dict:
-    """Real-time factor of the 6-joint loop, today's and previous steps, per repeat."""
+    """Real-time factor of the 6-joint loop per repeat: default (compiled) kernels,
+    ``numpy`` kernels, the ``fused`` compiled loop, and the ``previous`` steps."""
     robot = robot or load_robot()
     period = robot.controller.period
     n = len(robot.joints)
     inputs = sine_inputs(n, int(round(seconds / period)), period)
-    out = {'today': [], 'previous': []}
+    out = {'today': [], 'numpy': [], 'fused': [], 'previous': []}
+    columns = [np.array([row[i] for row in inputs]) for i in range(4)]
+    run_closed_loop(make_controller(robot, n, 'robust'), JointPlant(robot.joints, period),
+                    *(c[:10] for c in columns))     # load the compiled loop before timing
     for _ in range(repeats):
         ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
         out['today'].append(seconds / _loop(ctrl.step, plant.step, plant, inputs))
+        ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+        t0 = time.perf_counter()
+        run_closed_loop(ctrl, plant, *columns)
+        out['fused'].append(seconds / (time.perf_counter() - t0))
+        ctrl = make_controller(robot, n, 'robust')
+        ctrl.kernel = 'numpy'
+        plant = JointPlant(robot.joints, period, kernel='numpy')
+        out['numpy'].append(seconds / _loop(ctrl.step, plant.step, plant, inputs))
         ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
         out['previous'].append(seconds / _loop(
             lambda *a: previous_controller_step(ctrl, *a),

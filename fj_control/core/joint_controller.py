@@ -155,7 +155,7 @@ class JointController:
 
     ``kernel`` (``'numba'`` or ``'numpy'``; default ``$FJ_KERNEL``, else numba when
     present, :func:`kernels.choose_kernel`) picks the implementation of the tick: the
-    compiled :func:`kernels.controller_tick` or the numpy code here, the reference (the
+    compiled `_numba_kernels.controller_tick` or the numpy code here, the reference (the
     two agree to 1e-9 rad, ``test_kernels``). The compiled tick updates the state arrays
     (``x_hat``, ``torque``, ``iota``, ...) in place where the numpy tick rebinds them to
     new arrays; an array assigned to one of them is copied first, never written to.
@@ -293,7 +293,7 @@ class JointController:
 
     def _compiled_tick(self, derived, motor_angle, ref_position, ref_velocity,
                        ref_acceleration, ref_jerk, torque_offset):
-        """:func:`kernels.controller_tick`; None (nothing changed) to take the numpy path:
+        """`_numba_kernels.controller_tick`; None (nothing changed) to take the numpy path:
         inputs that are not scalars or 1-D, or widths that do not broadcast."""
         if any(map(operator.is_not, _get_state_arrays(self), self._owned)) or \
                 len(self._owned) != len(self._STATE):
@@ -305,9 +305,9 @@ class JointController:
         if any(v is None for v in inputs) or np.shape(self.theta_m0) != (self.n,):
             return None
         out = np.empty(self.n)
-        if not kernels.controller_tick(derived.buffer, self.period, self.transport_delay,
-                                       *self._owned[:4], self.theta_m0, *self._owned[4:],
-                                       *inputs, out):
+        tick = kernels.controller_tick_function()
+        if not tick(derived.buffer, self.period, self.transport_delay, *self._owned[:4],
+                    self.theta_m0, *self._owned[4:], *inputs, out):
             return None
         return out
 
