@@ -19,19 +19,41 @@ Lookups use precomputed spline coefficients (``bisect`` and a Horner step for a 
 ``searchsorted`` for arrays), no scipy call. Outside the grid the end values are
 held: the pose estimate should not leave the range, and the nearest designed gain is
 the safe answer if it does.
+
+Cache: :meth:`GainSchedule.build` first looks in a :class:`ScheduleStore` (a directory of
+JSON files, one per design, named by :func:`design_key`: a SHA-256 of every input that
+determines the result -- the joint's stiffness, link inertia and damping and inertia
+range, the weights H and D, the uncertainty, gamma, the number of points -- and of the
+code and solvers that compute it, the source of ``robust_gain.py`` and of this module and
+the versions of cvxpy, Clarabel, SCS, numpy and scipy). Any change gives another key, so a
+stale entry is never read. The store is ``$FJ_SCHEDULE_CACHE`` (a directory; ``off``
+disables it), by default ``$XDG_CACHE_HOME/fj_control/schedules`` (``~/.cache/...``). A
+hit costs a file read and no cvxpy import (``robust_gain`` is imported only to solve).
+Each schedule also carries that fingerprint of code and solvers, and :meth:`matches`
+requires it, so a ``cache_file`` written by other code is rebuilt too.
 """
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib.metadata
+import importlib.util
+import json
 import math
+import os
+import tempfile
+import warnings
 from bisect import bisect_right
-from typing import Any, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from fj_control.core.params import ControllerParams, JointParams, RobotConfig
-from fj_control.core.robust_gain import (AUTO_GAMMA_FACTOR, RobustGain, joint_vertices,
-                                         robust_design_at, solve_robust_lmi)
+
+if TYPE_CHECKING:
+    from fj_control.core.robust_gain import RobustGain
 
 FORMAT = 'fj_control.gain_schedule'
 VERSION = 1
@@ -40,6 +62,88 @@ GAMMA_SOURCES = ('auto', 'controller', 'explicit')
 
 _DESIGN_FIELDS = ('stiffness', 'link_inertia', 'link_damping', 'weight_h', 'weight_d',
                   'gamma', 'uncertainty')
+
+
+CACHE_ENV = 'FJ_SCHEDULE_CACHE'
+_SOLVER_PACKAGES = ('cvxpy', 'clarabel', 'scs', 'numpy', 'scipy')
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """SHA-256 (hex, 16 digits) of the code and solvers a schedule's numbers come from:
+    the source of ``robust_gain.py`` and of this module, and the solver package versions."""
+    digest = hashlib.sha256()
+    for module in ('fj_control.core.robust_gain', __name__):
+        digest.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    for package in _SOLVER_PACKAGES:
+        try:
+            version = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            version = 'absent'
+        digest.update(f'{package}=={version};'.encode())
+    return digest.hexdigest()[:16]
+
+
+def design_key(joint: JointParams, controller: ControllerParams, points: int | None = None,
+               gamma: float | None = None) -> str:
+    """SHA-256 (hex) of every input of ``GainSchedule.build(joint, controller, points,
+    gamma)`` and of :func:`code_fingerprint`; the joint's name is not in it (schedules of
+    equal joints are equal)."""
+    low, high = joint.inertia_range
+    payload = {
+        'format': FORMAT, 'version': VERSION, 'code': code_fingerprint(),
+        'joint': [joint.stiffness, joint.link_inertia, joint.link_damping, low, high],
+        'controller': [controller.robust_weight_h, controller.robust_weight_d,
+                       controller.uncertainty, controller.gamma, controller.schedule_points],
+        'points': points, 'gamma': gamma,
+    }
+    text = json.dumps(payload, sort_keys=True, allow_nan=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class ScheduleStore:
+    """A directory of built schedules, one JSON file per :func:`design_key`.
+
+    ``load`` returns None for a missing, unreadable or foreign file (never raises);
+    ``save`` writes atomically (temporary file, then rename) and only warns if it cannot.
+    """
+
+    def __init__(self, directory: str | os.PathLike):
+        self.directory = Path(directory).expanduser()
+
+    @classmethod
+    def default(cls) -> 'ScheduleStore | None':
+        """From ``$FJ_SCHEDULE_CACHE`` (``off``/``none``/``0``: None), else the user cache."""
+        value = os.environ.get(CACHE_ENV)
+        if value is not None:
+            if value.strip().lower() in ('', 'off', 'none', '0', 'false'):
+                return None
+            return cls(value)
+        base = os.environ.get('XDG_CACHE_HOME') or os.path.join('~', '.cache')
+        return cls(Path(base).expanduser() / 'fj_control' / 'schedules')
+
+    def path(self, key: str) -> Path:
+        return self.directory / f'{key}.json'
+
+    def load(self, key: str) -> dict | None:
+        try:
+            data = json.loads(self.path(key).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(data, dict) or data.get('key') != key:
+            return None
+        return data.get('schedule')
+
+    def save(self, key: str, schedule: dict) -> None:
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.directory, suffix='.tmp')
+            with os.fdopen(fd, 'w') as stream:
+                json.dump({'key': key, 'schedule': schedule}, stream)
+            os.replace(tmp, self.path(key))
+        except OSError as exc:
+            warnings.warn(f'gain schedule cache {self.directory} not written: {exc}',
+                          RuntimeWarning, stacklevel=3)
 
 
 def _same(a: float, b: float) -> bool:
@@ -58,8 +162,11 @@ class GainSchedule:
 
     def __init__(self, *, joint_name: str, stiffness: float, link_inertia: float,
                  link_damping: float, weight_h: float, weight_d: float, gamma: float,
-                 uncertainty: float, ratios: Any, p_grid: Any, gamma_source: str = 'explicit'):
+                 uncertainty: float, ratios: Any, p_grid: Any, gamma_source: str = 'explicit',
+                 fingerprint: str | None = None):
         self.joint_name = str(joint_name)
+        #: code and solvers the numbers came from (:func:`code_fingerprint`; None: unknown)
+        self.fingerprint = fingerprint
         for label, value in (('stiffness', stiffness), ('link_inertia', link_inertia),
                              ('weight_h', weight_h), ('weight_d', weight_d), ('gamma', gamma)):
             if not (math.isfinite(value) and value > 0):
@@ -104,14 +211,40 @@ class GainSchedule:
 
     @classmethod
     def build(cls, joint: JointParams, controller: ControllerParams, points: int | None = None,
-              gamma: float | None = None) -> 'GainSchedule':
+              gamma: float | None = None, store: 'ScheduleStore | None | str' = 'default'
+              ) -> 'GainSchedule':
         """Solve the LMI at ``points`` (default ``controller.schedule_points``) ratios.
 
         The ratios are geometric over ``joint.inertia_range`` (one point if the range is
         a single value). One gamma serves the whole range: ``gamma`` if given, else
         ``controller.gamma`` if non-zero, else ``AUTO_GAMMA_FACTOR`` times the largest
         LMI minimum over the grid.
+
+        ``store`` (default :meth:`ScheduleStore.default`; None: no cache) is read first
+        and written after a solve, under :func:`design_key`.
         """
+        if store == 'default':
+            store = ScheduleStore.default()
+        key = design_key(joint, controller, points, gamma) if store is not None else ''
+        if store is not None:
+            data = store.load(key)
+            if data is not None:
+                try:
+                    found = cls.from_dict(dict(data, joint=joint.name))
+                except ValueError:
+                    found = None
+                if found is not None and found.fingerprint == code_fingerprint():
+                    return found
+        built = cls._solve(joint, controller, points, gamma)
+        if store is not None:
+            store.save(key, built.to_dict())
+        return built
+
+    @classmethod
+    def _solve(cls, joint: JointParams, controller: ControllerParams, points: int | None,
+               gamma: float | None) -> 'GainSchedule':
+        from fj_control.core.robust_gain import (AUTO_GAMMA_FACTOR, joint_vertices,
+                                                 robust_design_at, solve_robust_lmi)
         count = controller.schedule_points if points is None else points
         if not (isinstance(count, (int, np.integer)) and count >= 2):
             raise ValueError(f'points must be an integer >= 2, got {count!r}')
@@ -134,7 +267,7 @@ class GainSchedule:
         return cls(joint_name=joint.name, stiffness=joint.stiffness,
                    link_inertia=joint.link_inertia, link_damping=joint.link_damping,
                    weight_h=h, weight_d=d, gamma=gamma, uncertainty=u, ratios=ratios,
-                   p_grid=p_grid, gamma_source=source)
+                   p_grid=p_grid, gamma_source=source, fingerprint=code_fingerprint())
 
     # --- lookup -------------------------------------------------------------------------
 
@@ -188,6 +321,7 @@ class GainSchedule:
 
     def exact(self, ratio: float) -> RobustGain:
         """The LMI solved at ``ratio`` with this schedule's design (and gamma)."""
+        from fj_control.core.robust_gain import robust_design_at
         return robust_design_at(ratio * self.link_inertia, self.stiffness, self.link_damping,
                                 uncertainty=self.uncertainty, weight_h=self.weight_h,
                                 weight_d=self.weight_d, gamma=self.gamma)
@@ -205,8 +339,11 @@ class GainSchedule:
     def matches(self, joint: JointParams, controller: ControllerParams) -> bool:
         """Whether ``build(joint, controller)`` would give this schedule (cache check).
 
-        An ``'explicit'`` gamma matches only a controller that sets the same gamma.
+        An ``'explicit'`` gamma matches only a controller that sets the same gamma; a
+        schedule from other code or solvers (another :func:`code_fingerprint`) none.
         """
+        if self.fingerprint != code_fingerprint():
+            return False
         low, high = joint.inertia_range
         points = controller.schedule_points if high > low else 1
         wanted = dict(stiffness=joint.stiffness, link_inertia=joint.link_inertia,
@@ -237,6 +374,7 @@ class GainSchedule:
             'ratios': list(self.ratios),
             'P': list(self.p_grid),
             'k': list(self.k_grid),
+            'fingerprint': self.fingerprint,
         }
 
     @classmethod
@@ -249,8 +387,10 @@ class GainSchedule:
         try:
             design = data['design']
             values = {key: float(design[key]) for key in _DESIGN_FIELDS}
+            fingerprint = data.get('fingerprint')
             return cls(joint_name=data['joint'], ratios=data['ratios'], p_grid=data['P'],
-                       gamma_source=design['gamma_source'], **values)
+                       gamma_source=design['gamma_source'],
+                       fingerprint=None if fingerprint is None else str(fingerprint), **values)
         except (KeyError, TypeError) as exc:
             raise ValueError(f'gain schedule is missing or has a bad field: {exc}') from exc
 
