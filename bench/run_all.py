@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import core_step, machine, ros_loop, sim_speed, synthesis
+from . import core_step, machine, ros_loop, sim_speed, startup, synthesis
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -58,6 +58,7 @@ def measure(ros_seconds: float) -> dict:
     out['robot'] = sim_speed.robot_loop()
     out['profile'] = sim_speed.profile()
     out['synthesis'] = synthesis.bench()
+    out['startup'] = startup.gain_server(domain=168)
     out['callbacks'] = ros_loop.callback_cost(5000)
     out['idle'] = {f'{ex} {spin}': ros_loop.idle_cpu(ex, spin, 4.0, domain=170 + i)
                    for i, (ex, spin) in enumerate(ros_loop.IDLE_CASES)}
@@ -158,6 +159,10 @@ def table(m: dict) -> str:
          f'p99 {_p99(s["lookup_us"]):.2f}', '-',
          f'gain table of 6 joints {_med(s["table_6j_us"]):.1f} us'),
     ]
+    g = m['startup']
+    rows.append(('gain server start: Popen to first gains [s]', f'{g["store"]:.2f}',
+                 f'cache_file {g["cache_file"]:.2f}', f'cold (no cache) {g["cold"]:.2f}',
+                 'schedule store of the core (warm); target 1 s'))
     st, sl = m['floor_stalls'], m['floor_sleep']
     rows.append(('machine floor: vCPU stalls > 0.5 ms, both CPUs busy [per s]',
                  ', '.join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in st),
@@ -206,6 +211,9 @@ def headline(m: dict) -> dict:
         'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),
         'schedule_build_6j_cold_s': m['synthesis']['schedule_build_6j_cold_s'],
         'gain_lookup_us_median': _med(m['synthesis']['lookup_us']),
+        'gain_server_first_gains_cold_s': m['startup']['cold'],
+        'gain_server_first_gains_store_s': m['startup']['store'],
+        'gain_server_first_gains_cache_file_s': m['startup']['cache_file'],
         'floor_sleep_wakeups_over_0_5ms': m['floor_sleep']['over_0.5ms'],
         'floor_sleep_wakeups': m['floor_sleep']['periods'],
         'bench_wall_s': m['wall_s'],

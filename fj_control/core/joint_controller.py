@@ -44,9 +44,7 @@ import numpy as np
 from . import kernels
 from .input_modification import modified_reference
 from .model import observer_matrices, zoh
-from .observer import discrete_poles, observer_gain, poles_from_spec
 from .params import ControllerParams, JointParams
-from .state_feedback import feedback_design
 
 METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_ff')
 
@@ -72,6 +70,10 @@ def design_joint(joint: JointParams, controller: ControllerParams,
     torque disturbance) is neither corrected nor fed back, so it stays zero and the
     observer is exactly the four-state one of Eq. (3).
     """
+    # imported here: scipy.signal (pole placement) is slow to import, and a process that
+    # only runs designs it was given (e.g. the gain server) never needs it
+    from .observer import discrete_poles, observer_gain, poles_from_spec
+    from .state_feedback import feedback_design
     a, b, c = observer_matrices(joint, disturbance=True)
     phi, gamma = zoh(a, b, controller.period)
     spec = controller.observer_poles + (((controller.disturbance_pole, 1.0),) if disturbance else ())
