@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import core_step, machine, ros_loop, sim_speed, startup, synthesis
+from . import can_loop, core_step, floor, machine, ros_loop, sim_speed, startup, synthesis
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -69,6 +69,12 @@ def measure(ros_seconds: float) -> dict:
         out['lockstep'][name] = dict(median_run, runs=[r['realtime_factor'] for r in runs])
     out['loop'] = {name: ros_loop.run(name, ros_seconds, domain=190 + i)
                    for i, name in enumerate(ros_loop.BENCH_CONFIGS)}
+    # the floor in each layout (bare 1 kHz rclpy timer, EventsExecutor, idle neighbours)
+    # and the CAN layout as shipped (3 processes), shorter runs: the bench stays ~10 min
+    short = min(ros_seconds, 20.0)
+    out['floor'] = {f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)}
+    out['can_cycle'] = can_loop.cycle_cost()
+    out['can_loop'] = can_loop.run(short, domain=155)
     out['wall_s'] = time.monotonic() - t0
     return out
 
@@ -159,6 +165,24 @@ def table(m: dict) -> str:
          f'p99 {_p99(s["lookup_us"]):.2f}', '-',
          f'gain table of 6 joints {_med(s["table_6j_us"]):.1f} us'),
     ]
+    for key, f in m['floor'].items():
+        rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es) [ms late]',
+                     f'p50 {f["p50_ms"]:.3f}', f'p99 {f["p99_ms"]:.3f}, max {f["max_ms"]:.1f}',
+                     '-', f'late (> T/2) {f["late"]} of {f["periods"]}; {f["lost"]} lost'))
+    c, fc = m['can_loop'], m['floor']['3p']
+    ratio = (f'{c["late"] / fc["late"]:.1f}x' if fc['late'] else 'floor 0')
+    rows.append(('CAN loop 1 kHz, 3 processes: encoder->torque at the bridge [ms]',
+                 f'p50 {c["latency_ms"]["p50"]:.3f}', f'p99 {c["latency_ms"]["p99"]:.3f}',
+                 f'floor (3 processes): p99 {fc["p99_ms"]:.3f}, late {fc["late"]}',
+                 f'late {c["late"]} of {c["periods"]} ({ratio} the floor); '
+                 f'old torques {c["counters"].get("old_torques", 0)}; bridge cycle '
+                 f'{m["can_cycle"]["p50_us"]:.0f} us p50'))
+    for name in ('single', 'events', 'combined_single', 'combined_events'):
+        r, fl = m['loop'][name], m['floor']['1p' if name.startswith('combined') else '2p']
+        rows.append((f'ROS loop {name} / its floor', f'late {r["late"]} / {fl["late"]}',
+                     f'p99 {r["latency_ms"]["p99"]:.3f} / {fl["p99_ms"]:.3f} ms', '-',
+                     f'late x{r["late"] / max(fl["late"], 1):.1f}; p99 +'
+                     f'{r["latency_ms"]["p99"] - fl["p99_ms"]:.2f} ms'))
     g = m['startup']
     rows.append(('gain server start: Popen to first gains [s]', f'{g["store"]:.2f}',
                  f'cache_file {g["cache_file"]:.2f}', f'cold (no cache) {g["cold"]:.2f}',
@@ -217,6 +241,22 @@ def headline(m: dict) -> dict:
         'floor_sleep_wakeups_over_0_5ms': m['floor_sleep']['over_0.5ms'],
         'floor_sleep_wakeups': m['floor_sleep']['periods'],
         'bench_wall_s': m['wall_s'],
+        # the floor of the two-process layout (as ros_loop's headline) and the CAN layout
+        'floor_late_periods': m['floor']['2p']['late'],
+        'floor_p50_ms': m['floor']['2p']['p50_ms'],
+        'floor_p99_ms': m['floor']['2p']['p99_ms'],
+        'floor_periods': m['floor']['2p']['periods'],
+        'floor_can_late_periods': m['floor']['3p']['late'],
+        'floor_can_p99_ms': m['floor']['3p']['p99_ms'],
+        'floor_can_periods': m['floor']['3p']['periods'],
+        'floor_single_late_periods': m['floor']['1p']['late'],
+        'floor_single_p99_ms': m['floor']['1p']['p99_ms'],
+        'can_loop_late_periods': m['can_loop']['late'],
+        'can_loop_p50_ms': m['can_loop']['latency_ms']['p50'],
+        'can_loop_p99_ms': m['can_loop']['latency_ms']['p99'],
+        'can_loop_periods': m['can_loop']['periods'],
+        'can_loop_old_torques': m['can_loop']['counters'].get('old_torques', 0),
+        'can_bridge_cycle_us_median': m['can_cycle']['p50_us'],
     }
     for name, r in m['loop'].items():
         out[f'ros_loop_{name}_latency_p50_ms'] = r['latency_ms']['p50']
