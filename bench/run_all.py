@@ -107,6 +107,11 @@ def table(m: dict) -> str:
                  f'{_med(b["joint_sim_s_per_wall_s"]):.0f}',
                  _spread(b['joint_sim_s_per_wall_s']), '-',
                  f'{b["sim_s"]:.1f} s simulated in {_med(b["wall_s"]):.2f} s wall'))
+    rows.append((f'offline sec. 4.1 grid, fused loop ({b["fused_cases"]} joints, no ppi_ff) '
+                 f'[joint-s per s]', f'{_med(b["fused_joint_sim_s_per_wall_s"]):.0f}',
+                 _spread(b['fused_joint_sim_s_per_wall_s'], 0),
+                 f'experiment.simulate {_med(b["joint_sim_s_per_wall_s"]):.0f}',
+                 'run_closed_loop, incl. building controller, references and plant'))
     if 'robot' in m:
         r = m['robot']
         rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
@@ -226,6 +231,8 @@ def headline(m: dict) -> dict:
         'offline_numpy_realtime_factor': _med(m['offline']['numpy']),
         'offline_fused_realtime_factor': _med(m['offline']['fused']),
         'offline_batched_joint_s_per_s': _med(m['batched']['joint_sim_s_per_wall_s']),
+        'offline_batched_fused_joint_s_per_s':
+            _med(m['batched']['fused_joint_sim_s_per_wall_s']),
         'robot_coupled_realtime_factor': m['robot']['rtf'],
         'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],
         'robot_gravity_feedforward_us_median': _med(m['robot']['gravity']),

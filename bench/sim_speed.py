@@ -7,7 +7,7 @@
   loop as one compiled call (``fj_plant_sim.closed_loop.run_closed_loop``, ``fused``).
 * **batched sec. 4.1**: the joint-step grid of ``fj-experiment`` (every pose, corner and
   method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
-  seconds per wall second.
+  seconds per wall second; and the grid but ``ppi_ff`` through ``run_closed_loop``.
 * **the six-axis robot**: the same controller with the gravity feedforward
   (``core.gravity``, every axis) on the coupled plant (``CoupledRobotPlant``: pinocchio
   ``aba``, RK4 at T/4), around pose iii, beside the decoupled loop; per tick the cost of
@@ -102,8 +102,20 @@ def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:
         ex.simulate(cases, joint, controller, gains, ref)
         walls.append(time.perf_counter() - t0)
     sim = len(ref.t) * controller.period
+    # the same grid (all but the ppi_ff cascade) as one compiled loop per batch
+    rest = [c for c in cases if c.method != 'ppi_ff']
+    fused = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ctrl = ex.build_controller(rest, joint, controller, gains)
+        refs = ex.peers.shaped_references(rest, joint, controller, ref)
+        plant = JointPlant([ex.true_joint(joint, c) for c in rest], controller.period)
+        run_closed_loop(ctrl, plant, refs.position, refs.velocity, refs.acceleration, refs.jerk)
+        fused.append(time.perf_counter() - t0)
     return {'cases': len(cases), 'sim_s': sim, 'wall_s': walls,
-            'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls]}
+            'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls],
+            'fused_cases': len(rest), 'fused_wall_s': fused,
+            'fused_joint_sim_s_per_wall_s': [len(rest) * sim / w for w in fused]}
 
 
 def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0) -> dict:
