@@ -48,6 +48,7 @@ class Config:
     combined: bool = False   # plant and controller in one process, one executor
     pin: bool = False        # plant on CPU 0, controller on CPU 1 (sched_setaffinity)
     description: str = ''
+    realtime: int = 0        # SCHED_FIFO priority + gc.freeze() in every process (0: off)
 
 
 #: CPU of each process when a configuration pins them.
@@ -62,11 +63,13 @@ CONFIGS = {c.name: c for c in (
            'SingleThreadedExecutor'),
     Config('combined_events', 'events', True, description='one process, both nodes in one '
            'EventsExecutor'),
+    Config('events_fifo', 'events', realtime=50, description='as events, every process at '
+           'SCHED_FIFO 50 with gc.freeze() after start-up (fj_control.nodes.realtime)'),
     Config('events_pinned', 'events', pin=True, description='as events, plant pinned to CPU 0 '
            'and the controller to CPU 1 (not run by make bench: no gain seen here)'),
 )}
 #: The configurations ``make bench`` runs, and the one its headline figures come from.
-BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events')
+BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events', 'events_fifo')
 HEADLINE = 'events'
 
 
@@ -272,6 +275,10 @@ def _child(args) -> int:
     executor = _make_executor(args.executor, context)
     for node in nodes:
         executor.add_node(node)
+    if args.realtime:
+        from fj_control.nodes.realtime import RealtimeOptions, apply_realtime
+        apply_realtime(RealtimeOptions(gc_freeze=True, fifo_priority=args.realtime),
+                       nodes[0].get_logger())
     collector = _GcTimer()
     print('READY', flush=True)
     if args.spin == 'blocking':   # executor.spin(): for the idle figure only (it never returns)
@@ -355,6 +362,8 @@ def _spawn(role: str, config: Config, domain: int, duration: float, warmup: floa
            result, '--spin', spin, '--sim', sim]
     if config.pin and role in PIN:
         cmd += ['--cpu', str(PIN[role])]
+    if config.realtime:
+        cmd += ['--realtime', str(config.realtime)]
     return subprocess.Popen(cmd, env=_ros_env(domain), stdout=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parent.parent)
 
@@ -489,6 +498,7 @@ def main(argv=None) -> int:
     parser.add_argument('--spin', default='once', help=argparse.SUPPRESS)
     parser.add_argument('--sim', default='realtime', help=argparse.SUPPRESS)
     parser.add_argument('--cpu', type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument('--realtime', type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument('--result', help=argparse.SUPPRESS)
     parser.add_argument('--startup-timeout', type=float, default=60.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

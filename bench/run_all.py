@@ -73,6 +73,7 @@ def measure(ros_seconds: float) -> dict:
     # and the CAN layout as shipped (3 processes), shorter runs: the bench stays ~10 min
     short = min(ros_seconds, 20.0)
     out['floor'] = {f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)}
+    out['floor']['2p_fifo'] = floor.run(2, short, domain=154, realtime=50)
     out['can_cycle'] = can_loop.cycle_cost()
     out['can_loop'] = can_loop.run(short, domain=155)
     out['wall_s'] = time.monotonic() - t0
@@ -171,7 +172,8 @@ def table(m: dict) -> str:
          f'gain table of 6 joints {_med(s["table_6j_us"]):.1f} us'),
     ]
     for key, f in m['floor'].items():
-        rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es) [ms late]',
+        fifo = ', SCHED_FIFO 50 + gc.freeze' if f['realtime'] else ''
+        rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es){fifo} [ms late]',
                      f'p50 {f["p50_ms"]:.3f}', f'p99 {f["p99_ms"]:.3f}, max {f["max_ms"]:.1f}',
                      '-', f'late (> T/2) {f["late"]} of {f["periods"]}; {f["lost"]} lost'))
     c, fc = m['can_loop'], m['floor']['3p']
@@ -182,8 +184,12 @@ def table(m: dict) -> str:
                  f'late {c["late"]} of {c["periods"]} ({ratio} the floor); '
                  f'old torques {c["counters"].get("old_torques", 0)}; bridge cycle '
                  f'{m["can_cycle"]["p50_us"]:.0f} us p50'))
-    for name in ('single', 'events', 'combined_single', 'combined_events'):
-        r, fl = m['loop'][name], m['floor']['1p' if name.startswith('combined') else '2p']
+    floors = {'single': '2p', 'events': '2p', 'combined_single': '1p',
+              'combined_events': '1p', 'events_fifo': '2p_fifo'}
+    for name, key in floors.items():
+        if name not in m['loop']:
+            continue
+        r, fl = m['loop'][name], m['floor'][key]
         rows.append((f'ROS loop {name} / its floor', f'late {r["late"]} / {fl["late"]}',
                      f'p99 {r["latency_ms"]["p99"]:.3f} / {fl["p99_ms"]:.3f} ms', '-',
                      f'late x{r["late"] / max(fl["late"], 1):.1f}; p99 +'
@@ -256,6 +262,8 @@ def headline(m: dict) -> dict:
         'floor_can_late_periods': m['floor']['3p']['late'],
         'floor_can_p99_ms': m['floor']['3p']['p99_ms'],
         'floor_can_periods': m['floor']['3p']['periods'],
+        'floor_fifo_late_periods': m['floor']['2p_fifo']['late'],
+        'floor_fifo_p99_ms': m['floor']['2p_fifo']['p99_ms'],
         'floor_single_late_periods': m['floor']['1p']['late'],
         'floor_single_p99_ms': m['floor']['1p']['p99_ms'],
         'can_loop_late_periods': m['can_loop']['late'],
