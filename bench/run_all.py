@@ -248,6 +248,7 @@ def headline(m: dict) -> dict:
         'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),
         'schedule_build_6j_cold_s': m['synthesis']['schedule_build_6j_cold_s'],
         'gain_lookup_us_median': _med(m['synthesis']['lookup_us']),
+        'schedule_store_hit_6j_s': m['synthesis']['schedule_store_hit_6j_s'],
         'gain_server_first_gains_cold_s': m['startup']['cold'],
         'gain_server_first_gains_store_s': m['startup']['store'],
         'gain_server_first_gains_cache_file_s': m['startup']['cache_file'],
@@ -392,6 +393,49 @@ def analysis(m: dict, h: dict) -> str:
 '''
 
 
+def analysis_floor(m: dict, h: dict) -> str:
+    """Issue 16: each loop against the floor of its layout, the fast simulator, start-up."""
+    f2, f3, ff = m['floor']['2p'], m['floor']['3p'], m['floor']['2p_fifo']
+    c, head = m['can_loop'], m['loop'][ros_loop.HEADLINE]
+
+    def against(late: int, p99: float, f: dict) -> str:
+        ok = late <= 1.5 * f['late'] and p99 <= f['p99_ms'] + 0.2
+        return (f'{late} late ({late / max(f["late"], 1):.1f}x the floor\'s {f["late"]}), p99 '
+                f'{p99:.3f} ms (floor {f["p99_ms"]:.3f} ms): {"met" if ok else "missed"}')
+    can = (against(c['late'], c['latency_ms']['p99'], f3) if c['periods'] else
+           f'not measurable: the bridge never went operational ({c["counters"]})')
+    off = m['offline']
+    return f'''## Issue 16: against the floor, the fast simulator, start-up
+
+* **Floor** (bare 1 kHz rclpy timer, EventsExecutor, same process layout; lateness of a
+  callback past one period after the previous, late = more than half a period):
+  2 processes {f2["late"]} late of {f2["periods"]} (p99 {f2["p99_ms"]:.3f} ms), 3 processes
+  {f3["late"]} (p99 {f3["p99_ms"]:.3f} ms), 2 processes at SCHED_FIFO 50 with gc.freeze
+  {ff["late"]} (p99 {ff["p99_ms"]:.3f} ms).
+* **Two-process loop as shipped** vs its floor: {against(head["late"], head["latency_ms"]["p99"], f2)}.
+  With SCHED_FIFO + gc.freeze (events_fifo) vs the FIFO floor:
+  {against(m["loop"]["events_fifo"]["late"], m["loop"]["events_fifo"]["latency_ms"]["p99"], ff)
+   if "events_fifo" in m["loop"] else "not run"}.
+* **CAN layout** (gain server, controller, bridge with simulated drives; 3 processes):
+  {can}. The bridge's cycle with the simulated drives costs {m["can_cycle"]["p50_us"]:.0f} us
+  (p50, p99 {m["can_cycle"]["p99_us"]:.0f} us), called directly; by own time:
+
+```
+{m["can_cycle"]["profile"]}
+```
+* **Offline, 6 joints**: tick by tick {_med(off["today"]):.1f}x real time with the compiled
+  kernels, {_med(off["numpy"]):.1f}x with the numpy ones; the fused compiled loop
+  {_med(off["fused"]):.0f}x (target 200x: {"met" if _med(off["fused"]) >= 200 else "missed"}).
+  Coupled six-axis robot {h["robot_coupled_realtime_factor"]:.1f}x (target 20x): per tick the
+  coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times
+  and numpy RK4 arithmetic) and the gravity feedforward
+  {h["robot_gravity_feedforward_us_median"]:.0f} us; 20x leaves 50 us for everything.
+* **Gain server start-up** (Popen to first gains): {m["startup"]["store"]:.2f} s with the
+  schedule store warm, {m["startup"]["cache_file"]:.2f} s from ``cache_file``,
+  {m["startup"]["cold"]:.2f} s cold (target 1 s).
+'''
+
+
 def _cpu(r: dict) -> str:
     return 'CPU ' + ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
 
@@ -442,7 +486,7 @@ def main(argv=None) -> int:
     (HERE / 'RESULTS.md').write_text(
         f'# Benchmark results\n\nCommand: `make bench` ({args.ros_seconds:g} s per real-time '
         f'ROS loop run; took {m["wall_s"]:.0f} s)\n\nMachine: {machine_text(m)}\n\n{text}\n\n'
-        f'{analysis(m, h)}\n{CHANGES}')
+        f'{analysis(m, h)}\n{analysis_floor(m, h)}\n{CHANGES}')
     (HERE / 'results.json').write_text(json.dumps(h, indent=2) + '\n')
     return 0
 

@@ -7,11 +7,14 @@
 * the closed form of the one-vertex problem (``riccati_closed_form``), its baseline;
 * the full schedule build of the 6 joints: ``build_schedules`` (the paper's method) and
   ``ScheduleSet.build`` (that plus robust_ff's, what a controller builds at start-up);
-  the first build in the process (cold) apart from the repeats;
+  the first build in the process (cold) apart from the repeats, with the schedule store
+  off (the solves); and the 6 schedules read from a warm store;
 * a scheduled-gain lookup (one joint, one ratio) and the 6-joint gain table.
 """
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 
 import numpy as np
@@ -19,7 +22,7 @@ import numpy as np
 from fj_control.core.params import RobotConfig, load_robot
 from fj_control.core.robust_gain import (AUTO_GAMMA_FACTOR, joint_vertices, riccati_closed_form,
                                          robust_design, s_dynamics, solve_robust_lmi)
-from fj_control.core.schedule import GainSchedule, build_schedules
+from fj_control.core.schedule import CACHE_ENV, GainSchedule, ScheduleStore, build_schedules
 from fj_control.core.servo import ScheduleSet
 
 
@@ -50,13 +53,29 @@ def bench(robot: RobotConfig | None = None, builds: int = 3) -> dict:
                                     / d ** 2, 20_000),
     }
     schedule, full = [], []
-    for _ in range(builds + 1):      # the first build of a process is cold (cvxpy caches)
+    saved = os.environ.get(CACHE_ENV)
+    os.environ[CACHE_ENV] = 'off'    # the solves themselves, not the schedule store
+    try:
+        for _ in range(builds + 1):      # the first build of a process is cold (cvxpy caches)
+            t0 = time.perf_counter()
+            build_schedules(robot)
+            schedule.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            table = ScheduleSet.build(robot)
+            full.append(time.perf_counter() - t0)
+    finally:
+        if saved is None:
+            os.environ.pop(CACHE_ENV)
+        else:
+            os.environ[CACHE_ENV] = saved
+    with tempfile.TemporaryDirectory() as tmp:     # and from a warm store
+        store = ScheduleStore(tmp)
+        for joint in robot.joints:
+            GainSchedule.build(joint, c, store=store)
         t0 = time.perf_counter()
-        build_schedules(robot)
-        schedule.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        table = ScheduleSet.build(robot)
-        full.append(time.perf_counter() - t0)
+        for joint in robot.joints:
+            GainSchedule.build(joint, c, store=store)
+        out['schedule_store_hit_6j_s'] = time.perf_counter() - t0
     out['schedule_build_6j_cold_s'] = schedule[0]
     out['schedule_build_6j_s'] = np.asarray(schedule[1:])
     out['schedule_set_build_6j_s'] = np.asarray(full[1:])
