@@ -27,10 +27,21 @@ from typing import Sequence
 
 import numpy as np
 
-from fj_control.core.kernels import choose_kernel
+from fj_control.core.kernels import BackgroundLoad, choose_kernel
 from fj_control.core.model import plant_matrices, zoh
 from fj_control.core.params import JointParams
 
+def _load_plant_step():
+    """Import ``plant_kernels.joint_plant_step`` and run it once (compile or cache load)."""
+    from .plant_kernels import joint_plant_step
+    x, z = np.zeros((1, 4)), np.zeros(1)
+    joint_plant_step(x, np.zeros((1, 4, 4)), x.copy(), np.ones(1), z, z, z.copy(), 1,
+                     np.empty(1))
+    return joint_plant_step
+
+
+#: The compiled plant step, loaded in the background (numpy until it is ready).
+PLANT_STEP = BackgroundLoad(_load_plant_step, 'fj-kernel-plant')
 
 
 class PlantReadings:
@@ -75,6 +86,8 @@ class JointPlant(PlantReadings):
     def __init__(self, joints: Sequence[JointParams], period: float = 1e-3, substeps: int = 4,
                  quantise: bool = True, kernel: str | None = None):
         self.kernel = choose_kernel(kernel)
+        if self.kernel == 'numba':
+            PLANT_STEP.start()
         self.n = len(joints)
         self.period = period
         self.substeps = int(substeps)
@@ -142,7 +155,9 @@ class JointPlant(PlantReadings):
     def _compiled_step(self, torque) -> bool:
         """The step by ``plant_kernels.joint_plant_step``; False (nothing changed) when the
         torque is not an (N,) array or the state is not the plain (N, 4) float array."""
-        from .plant_kernels import joint_plant_step
+        step = PLANT_STEP.get()
+        if step is None:        # still compiling or loading: the numpy step meanwhile
+            return False
         tau = np.asarray(torque, dtype=float)
         if tau.shape != (self.n,):
             if tau.size != 1 and tau.shape != (1,):
@@ -153,8 +168,8 @@ class JointPlant(PlantReadings):
             return False
         x = x.copy()     # the numpy step binds a new array too: nobody's x is written to
         applied = np.empty(self.n)
-        joint_plant_step(x, self.phi, self.gam, self._stop_gain, self.friction, self.limit,
-                         tau, self.substeps, applied)
+        step(x, self.phi, self.gam, self._stop_gain, self.friction, self.limit, tau,
+             self.substeps, applied)
         self.x, self.applied_torque = x, applied
         self.time += self.period
         return True

@@ -16,10 +16,17 @@ from fj_control.core import kernels
 from fj_control.core.joint_controller import DESIGN_FIELDS, JointController, design_joint
 from fj_control.core.params import load_robot
 from fj_plant_sim.closed_loop import run_closed_loop
-from fj_plant_sim.joint_plant import JointPlant
+from fj_plant_sim.joint_plant import PLANT_STEP, JointPlant
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason='numba not installed')
 TOL = 1e-9
+
+
+@pytest.fixture(scope='module', autouse=True)
+def compiled():
+    """Wait for the background compile: the tests below must run the compiled code."""
+    assert kernels.CONTROLLER_TICK.get(wait=True) is not None, kernels.CONTROLLER_TICK.error
+    assert PLANT_STEP.get(wait=True) is not None, PLANT_STEP.error
 
 
 @pytest.fixture(scope='module')
@@ -168,6 +175,17 @@ def test_design_offsets_match_fields():
                  'spring_damping', 'feedforward', 'disturbance', 'slope', 'modification',
                  'robust_gain', 'limit'):
         assert offsets[name] == getattr(kernels, name.upper()), name
+
+
+def test_numpy_path_until_the_kernel_is_ready(robot, monkeypatch):
+    """While the compiled tick loads, the numba controller takes the numpy path."""
+    ctrls = _pair(robot, mode='robust')
+    monkeypatch.setattr(kernels.CONTROLLER_TICK, 'get', lambda wait=False: None)
+    calls = []
+    monkeypatch.setattr(ctrls[1], '_compiled_tick', lambda *a: calls.append(a))
+    ref, fast = _run_pair(robot, ctrls, ticks=50)
+    assert not calls
+    np.testing.assert_array_equal(fast, ref)
 
 
 def test_switch(monkeypatch):

@@ -4,40 +4,25 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit
-from numba.extending import overload
 
 from .kernels import (DAMPING, DISTURBANCE, FEEDFORWARD, GAMMA, INERTIA, K, LIMIT,
                       MODIFICATION, MOTOR_DAMPING, MOTOR_INERTIA, OBS_GAIN, PHI, R, ROBUST_GAIN,
                       SLOPE, SPRING_DAMPING, STIFFNESS)
 
 
+@njit(cache=True)
 def element(a, i):
-    """``a[i]`` of a (N,) array, its only entry if it has one, or ``a`` for a scalar
-    (numpy broadcasting of an (N,) argument, for the compiled kernels)."""
-    raise NotImplementedError   # pragma: no cover - replaced by the overload below
+    """``a[i]`` of an (N,) array, or its only entry if it has one (numpy broadcasting)."""
+    return a[0] if a.shape[0] == 1 else a[i]
 
-@overload(element)
-def _element(a, i):
-    if isinstance(a, numba.types.Array) and a.ndim == 1:
-        return lambda a, i: a[0] if a.shape[0] == 1 else a[i]
-    if isinstance(a, (numba.types.Float, numba.types.Integer)):
-        return lambda a, i: a
-    return None
 
+@njit(cache=True)
 def _width_ok(a, n):
-    """Whether ``a`` broadcasts against N joints (a scalar, or (1,) or (N,))."""
-    raise NotImplementedError   # pragma: no cover - replaced by the overload below
+    """Whether the (1,) or (N,) array ``a`` broadcasts against N joints."""
+    return a.shape[0] == 1 or a.shape[0] == n
 
-@overload(_width_ok)
-def _width_ok_ol(a, n):
-    if isinstance(a, numba.types.Array) and a.ndim == 1:
-        return lambda a, n: a.shape[0] == 1 or a.shape[0] == n
-    if isinstance(a, (numba.types.Float, numba.types.Integer)):
-        return lambda a, n: True
-    return None
 
 @njit(cache=True)
 def _clip(value, lower, upper):

@@ -194,7 +194,7 @@ class JointController:
         self._derived = _Derived(self)
         self._owned: tuple = ()
         if self.kernel == 'numba':
-            kernels.warm_up()
+            kernels.CONTROLLER_TICK.start()     # compiled in the background; numpy until then
 
     def set_robust_gain(self, gain: np.ndarray) -> None:
         """Replace the robust gains k (all joints at once)."""
@@ -260,7 +260,7 @@ class JointController:
         derived = self._derived
         if not derived.current(self):
             derived = self._derived = _Derived(self)
-        if self.kernel == 'numba':
+        if self.kernel == 'numba' and kernels.CONTROLLER_TICK.get() is not None:
             out = self._compiled_tick(derived, motor_angle, ref_position, ref_velocity,
                                       ref_acceleration, ref_jerk, torque_offset)
             if out is not None:
@@ -307,7 +307,7 @@ class JointController:
         if any(v is None for v in inputs) or np.shape(self.theta_m0) != (self.n,):
             return None
         out = np.empty(self.n)
-        tick = kernels.controller_tick_function()
+        tick = kernels.CONTROLLER_TICK.get()
         if not tick(derived.buffer, self.period, self.transport_delay, *self._owned[:4],
                     self.theta_m0, *self._owned[4:], *inputs, out):
             return None

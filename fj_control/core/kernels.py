@@ -9,12 +9,16 @@ the results agree to the last bit (the tests hold them to 1e-9 rad on the sec. 4
 Which kernel runs: the ``kernel`` argument of the classes that offer one (``'numba'`` or
 ``'numpy'``), else the environment variable ``FJ_KERNEL``, else ``'numba'`` when numba
 imports and ``'numpy'`` otherwise. Compiled code is cached on disk (``cache=True``), so
-only the first process after an edit pays the compile time.
+only the first process after an edit (or a fresh install) pays the compile time, and it
+pays it in a background thread (:class:`BackgroundLoad`): until the kernel is ready the
+numpy path runs, with the same numbers.
 """
 from __future__ import annotations
 
 import importlib.util
 import os
+import threading
+import warnings
 
 import numpy as np
 
@@ -48,52 +52,75 @@ FEEDFORWARD, DISTURBANCE, SLOPE, MODIFICATION, ROBUST_GAIN, LIMIT = range(47, 53
 DESIGN_WIDTH = 53
 
 
-_tick = None
+class BackgroundLoad:
+    """Runs ``load()`` (import, compile or read numba's disk cache) once, in a daemon thread.
+
+    ``get()`` is its result, or None while it runs or if it failed (``error``): callers
+    take the numpy path until then -- the two give the same numbers, so a run that
+    switches in the middle is the same run. ``get(wait=True)`` blocks until done.
+    """
+
+    def __init__(self, load, name: str):
+        self._load, self._name = load, name
+        self._done = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = None
+        self.value, self.error = None, None
+
+    def start(self) -> None:
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+                self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.value = self._load()
+        except Exception as exc:  # noqa: BLE001 - the numpy path stays; the cause is kept
+            self.error = exc
+            warnings.warn(f'{self._name}: compiled kernel unavailable, numpy path used: {exc}',
+                          RuntimeWarning, stacklevel=1)
+        finally:
+            self._done.set()
+
+    def get(self, wait: bool = False):
+        if wait:
+            self.start()
+            self._done.wait()
+        return self.value if self._done.is_set() else None
 
 
-def controller_tick_function():
-    """``_numba_kernels.controller_tick``, imported on first use."""
-    global _tick
-    if _tick is None:
-        from ._numba_kernels import controller_tick
-        _tick = controller_tick
-    return _tick
-
-
-_warm = False
-
-
-def warm_up() -> None:
-    """Load (or compile) the controller tick for the argument types a tick usually has, so
-    that the first real tick does not pay it (once per process; a no-op without numba)."""
-    global _warm
-    if _warm or not HAVE_NUMBA:
-        return
-    controller_tick = controller_tick_function()
+def _load_controller_tick():
+    """Import ``_numba_kernels.controller_tick`` and run it once on the one argument
+    signature :func:`kernel_argument` gives (compiles it, or loads it from the cache)."""
+    from ._numba_kernels import controller_tick
     n = 1
     buf = np.zeros((n, DESIGN_WIDTH))
     buf[:, [R, STIFFNESS]] = 1.0
-    arrays = lambda: (np.zeros((n, 5)), np.zeros(n), np.zeros(n), np.zeros(n))   # noqa: E731
     z = np.zeros(n)
-    for jerk, offset in ((0.0, 0.0), (z, 0.0), (z, z)):
-        x_hat, torque, pending, iota = arrays()
-        controller_tick(buf, 1e-3, 0, x_hat, torque, pending, iota, z, np.zeros(n),
-                        np.zeros(n), np.zeros(n, dtype=bool), z, z, z, z, jerk, offset,
-                        np.empty(n))
-    _warm = True
+    controller_tick(buf, 1e-3, 0, np.zeros((n, 5)), np.zeros(n), np.zeros(n), np.zeros(n), z,
+                    np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), z, z, z, z, z, z,
+                    np.empty(n))
+    return controller_tick
+
+
+#: The compiled controller tick, loaded in the background (``CONTROLLER_TICK.get()``).
+CONTROLLER_TICK = BackgroundLoad(_load_controller_tick, 'fj-kernel-controller')
+
+
+_ZERO = np.zeros(1)
+_ZERO.flags.writeable = False
 
 
 def kernel_argument(value):
-    """``value`` as the compiled kernels take it (a float or a 1-D float64 array), or None
-    when it is neither scalar nor 1-D (the caller then takes the numpy path)."""
-    kind = type(value)
-    if kind is float or kind is int or kind is np.float64:
-        return value
-    if kind is np.ndarray and value.dtype == np.float64:
-        if value.ndim == 1:
-            return value
-        return float(value) if value.ndim == 0 else None
+    """``value`` as the compiled kernels take it -- a C-ordered 1-D float64 array ((N,) or
+    (1,) for a scalar), so that one compiled signature serves every call -- or None when
+    it is not scalar or 1-D (the caller then takes the numpy path)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1:
+        return value if value.flags.c_contiguous else np.ascontiguousarray(value)
+    if value == 0.0 and type(value) in (float, int):
+        return _ZERO
     value = np.asarray(value, dtype=float)
     if value.ndim == 0:
-        return float(value)
-    return value if value.ndim == 1 else None
+        return value.reshape(1)
+    return np.ascontiguousarray(value) if value.ndim == 1 else None
