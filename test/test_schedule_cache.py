@@ -108,9 +108,11 @@ def test_unwritable_store_warns_and_builds(tmp_path, robot):
 def test_default_store_from_environment(tmp_path, monkeypatch):
     monkeypatch.setenv(schedule.CACHE_ENV, 'off')
     assert ScheduleStore.default() is None
+    monkeypatch.delenv(schedule.CACHE_ENV)
+    assert ScheduleStore.default() is None                   # opt-in
     monkeypatch.setenv(schedule.CACHE_ENV, str(tmp_path))
     assert ScheduleStore.default().directory == tmp_path
-    monkeypatch.delenv(schedule.CACHE_ENV)
+    monkeypatch.setenv(schedule.CACHE_ENV, 'user')
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))
     assert ScheduleStore.default().directory == tmp_path / 'fj_control' / 'schedules'
 

@@ -26,9 +26,10 @@ determines the result -- the joint's stiffness, link inertia and damping and ine
 range, the weights H and D, the uncertainty, gamma, the number of points -- and of the
 code and solvers that compute it, the source of ``robust_gain.py`` and of this module and
 the versions of cvxpy, Clarabel, SCS, numpy and scipy). Any change gives another key, so a
-stale entry is never read. The store is ``$FJ_SCHEDULE_CACHE`` (a directory; ``off``
-disables it), by default ``$XDG_CACHE_HOME/fj_control/schedules`` (``~/.cache/...``). A
-hit costs a file read and no cvxpy import (``robust_gain`` is imported only to solve).
+stale entry is never read. The store is opt-in: ``$FJ_SCHEDULE_CACHE`` names its
+directory (``user``: ``$XDG_CACHE_HOME/fj_control/schedules``, ``~/.cache/...``); unset,
+none. A hit costs a file read and no cvxpy import (``robust_gain`` is imported only to
+solve).
 Each schedule also carries that fingerprint of code and solvers, and :meth:`matches`
 requires it, so a ``cache_file`` written by other code is rebuilt too.
 """
@@ -113,14 +114,17 @@ class ScheduleStore:
 
     @classmethod
     def default(cls) -> 'ScheduleStore | None':
-        """From ``$FJ_SCHEDULE_CACHE`` (``off``/``none``/``0``: None), else the user cache."""
-        value = os.environ.get(CACHE_ENV)
-        if value is not None:
-            if value.strip().lower() in ('', 'off', 'none', '0', 'false'):
-                return None
-            return cls(value)
-        base = os.environ.get('XDG_CACHE_HOME') or os.path.join('~', '.cache')
-        return cls(Path(base).expanduser() / 'fj_control' / 'schedules')
+        """From ``$FJ_SCHEDULE_CACHE``: a directory, ``user`` for the user cache
+        (``$XDG_CACHE_HOME/fj_control/schedules``, else ``~/.cache/...``); unset, empty or
+        ``off``: None (no store; opt-in, as LMI solves in two processes agree only to the
+        solver's tolerance, ~1e-10 relative, not to the bit)."""
+        value = os.environ.get(CACHE_ENV, '').strip()
+        if value.lower() in ('', 'off', 'none', '0', 'false'):
+            return None
+        if value.lower() == 'user':
+            base = os.environ.get('XDG_CACHE_HOME') or os.path.join('~', '.cache')
+            return cls(Path(base).expanduser() / 'fj_control' / 'schedules')
+        return cls(value)
 
     def path(self, key: str) -> Path:
         return self.directory / f'{key}.json'
