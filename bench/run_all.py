@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import core_step, machine, ros_loop, safety_gap, sim_speed, synthesis
+from . import (can_loop, core_step, floor, machine, ros_loop, safety_gap, sim_speed, startup,
+               synthesis)
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -59,6 +60,7 @@ def measure(ros_seconds: float) -> dict:
     out['robot'] = sim_speed.robot_loop()
     out['profile'] = sim_speed.profile()
     out['synthesis'] = synthesis.bench()
+    out['startup'] = startup.gain_server(domain=168)
     out['callbacks'] = ros_loop.callback_cost(5000)
     out['idle'] = {f'{ex} {spin}': ros_loop.idle_cpu(ex, spin, 4.0, domain=170 + i)
                    for i, (ex, spin) in enumerate(ros_loop.IDLE_CASES)}
@@ -70,6 +72,13 @@ def measure(ros_seconds: float) -> dict:
     out['loop'] = {name: ros_loop.run(name, ros_seconds, domain=190 + i)
                    for i, name in enumerate(ros_loop.BENCH_CONFIGS)}
     out['safety_gap'] = safety_gap.run(domain=175)
+    # the floor in each layout (bare 1 kHz rclpy timer, EventsExecutor, idle neighbours)
+    # and the CAN layout as shipped (3 processes), shorter runs: the bench stays ~10 min
+    short = min(ros_seconds, 20.0)
+    out['floor'] = {f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)}
+    out['floor']['2p_fifo'] = floor.run(2, short, domain=154, realtime=50)
+    out['can_cycle'] = can_loop.cycle_cost()
+    out['can_loop'] = can_loop.run(short, domain=155)
     out['wall_s'] = time.monotonic() - t0
     return out
 
@@ -87,14 +96,26 @@ def table(m: dict) -> str:
                      f'{_med(loop) / _med(vec):.2f}x the loop, {_med(prev) / _med(vec):.2f}x '
                      f'the previous'))
     off = m['offline']
-    rows.append(('offline sim, 6 joints at 1 kHz [x real time]', f'{_med(off["today"]):.1f}',
-                 _spread(off['today']), f'previous steps {_med(off["previous"]):.1f}',
-                 f'3 runs of 2 s; target {TARGETS["offline_rtf"]:g}'))
+    rows.append(('offline sim, 6 joints at 1 kHz, tick by tick [x real time]',
+                 f'{_med(off["today"]):.1f}', _spread(off['today']),
+                 f'numpy kernels {_med(off["numpy"]):.1f}; previous steps '
+                 f'{_med(off["previous"]):.1f}',
+                 f'3 runs of 2 s; compiled (numba) kernels, bit-identical to numpy'))
+    rows.append(('offline sim, 6 joints at 1 kHz, fused loop [x real time]',
+                 f'{_med(off["fused"]):.0f}', _spread(off['fused'], 0),
+                 f'numpy kernels {_med(off["numpy"]):.1f} '
+                 f'({_med(off["fused"]) / _med(off["numpy"]):.0f}x)',
+                 f'run_closed_loop, one compiled call; target {TARGETS["offline_rtf"]:g}'))
     b = m['batched']
     rows.append((f'offline sec. 4.1 grid, batched ({b["cases"]} joints) [joint-s per s]',
                  f'{_med(b["joint_sim_s_per_wall_s"]):.0f}',
                  _spread(b['joint_sim_s_per_wall_s']), '-',
                  f'{b["sim_s"]:.1f} s simulated in {_med(b["wall_s"]):.2f} s wall'))
+    rows.append((f'offline sec. 4.1 grid, fused loop ({b["fused_cases"]} joints, no ppi_ff) '
+                 f'[joint-s per s]', f'{_med(b["fused_joint_sim_s_per_wall_s"]):.0f}',
+                 _spread(b['fused_joint_sim_s_per_wall_s'], 0),
+                 f'experiment.simulate {_med(b["joint_sim_s_per_wall_s"]):.0f}',
+                 'run_closed_loop, incl. building controller, references and plant'))
     if 'robot' in m:
         r = m['robot']
         rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
@@ -159,6 +180,33 @@ def table(m: dict) -> str:
                      f'20,000 names {g["20000_names"]:.0f}; 100,000 points '
                      f'{g["100000_points"]:.0f}', f'quiet window {g["quiet"]:.0f}',
                      'longest interval between torque messages; target <= 5 (issue 11)'))
+    for key, f in m['floor'].items():
+        fifo = ', SCHED_FIFO 50 + gc.freeze' if f['realtime'] else ''
+        rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es){fifo} [ms late]',
+                     f'p50 {f["p50_ms"]:.3f}', f'p99 {f["p99_ms"]:.3f}, max {f["max_ms"]:.1f}',
+                     '-', f'late (> T/2) {f["late"]} of {f["periods"]}; {f["lost"]} lost'))
+    c, fc = m['can_loop'], m['floor']['3p']
+    ratio = (f'{c["late"] / fc["late"]:.1f}x' if fc['late'] else 'floor 0')
+    rows.append(('CAN loop 1 kHz, 3 processes: encoder->torque at the bridge [ms]',
+                 f'p50 {c["latency_ms"]["p50"]:.3f}', f'p99 {c["latency_ms"]["p99"]:.3f}',
+                 f'floor (3 processes): p99 {fc["p99_ms"]:.3f}, late {fc["late"]}',
+                 f'late {c["late"]} of {c["periods"]} ({ratio} the floor); '
+                 f'old torques {c["counters"].get("old_torques", 0)}; bridge cycle '
+                 f'{m["can_cycle"]["p50_us"]:.0f} us p50'))
+    floors = {'single': '2p', 'events': '2p', 'combined_single': '1p',
+              'combined_events': '1p', 'events_fifo': '2p_fifo'}
+    for name, key in floors.items():
+        if name not in m['loop']:
+            continue
+        r, fl = m['loop'][name], m['floor'][key]
+        rows.append((f'ROS loop {name} / its floor', f'late {r["late"]} / {fl["late"]}',
+                     f'p99 {r["latency_ms"]["p99"]:.3f} / {fl["p99_ms"]:.3f} ms', '-',
+                     f'late x{r["late"] / max(fl["late"], 1):.1f}; p99 +'
+                     f'{r["latency_ms"]["p99"] - fl["p99_ms"]:.2f} ms'))
+    g = m['startup']
+    rows.append(('gain server start: Popen to first gains [s]', f'{g["store"]:.2f}',
+                 f'cache_file {g["cache_file"]:.2f}', f'cold (no cache) {g["cold"]:.2f}',
+                 'schedule store of the core (warm); target 1 s'))
     st, sl = m['floor_stalls'], m['floor_sleep']
     rows.append(('machine floor: vCPU stalls > 0.5 ms, both CPUs busy [per s]',
                  ', '.join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in st),
@@ -195,7 +243,11 @@ def headline(m: dict) -> dict:
         'core_step_1j_us_median': _med(m['core'][(1, 'robust')]['vectorised']),
         'core_step_1j_baseline_us_median': _med(m['core'][(1, 'robust')]['per_joint']),
         'offline_previous_realtime_factor': _med(m['offline']['previous']),
+        'offline_numpy_realtime_factor': _med(m['offline']['numpy']),
+        'offline_fused_realtime_factor': _med(m['offline']['fused']),
         'offline_batched_joint_s_per_s': _med(m['batched']['joint_sim_s_per_wall_s']),
+        'offline_batched_fused_joint_s_per_s':
+            _med(m['batched']['fused_joint_sim_s_per_wall_s']),
         'robot_coupled_realtime_factor': m['robot']['rtf'],
         'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],
         'robot_gravity_feedforward_us_median': _med(m['robot']['gravity']),
@@ -205,9 +257,31 @@ def headline(m: dict) -> dict:
         'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),
         'schedule_build_6j_cold_s': m['synthesis']['schedule_build_6j_cold_s'],
         'gain_lookup_us_median': _med(m['synthesis']['lookup_us']),
+        'schedule_store_hit_6j_s': m['synthesis']['schedule_store_hit_6j_s'],
+        'gain_server_first_gains_cold_s': m['startup']['cold'],
+        'gain_server_first_gains_store_s': m['startup']['store'],
+        'gain_server_first_gains_cache_file_s': m['startup']['cache_file'],
         'floor_sleep_wakeups_over_0_5ms': m['floor_sleep']['over_0.5ms'],
         'floor_sleep_wakeups': m['floor_sleep']['periods'],
         'bench_wall_s': m['wall_s'],
+        # the floor of the two-process layout (as ros_loop's headline) and the CAN layout
+        'floor_late_periods': m['floor']['2p']['late'],
+        'floor_p50_ms': m['floor']['2p']['p50_ms'],
+        'floor_p99_ms': m['floor']['2p']['p99_ms'],
+        'floor_periods': m['floor']['2p']['periods'],
+        'floor_can_late_periods': m['floor']['3p']['late'],
+        'floor_can_p99_ms': m['floor']['3p']['p99_ms'],
+        'floor_can_periods': m['floor']['3p']['periods'],
+        'floor_fifo_late_periods': m['floor']['2p_fifo']['late'],
+        'floor_fifo_p99_ms': m['floor']['2p_fifo']['p99_ms'],
+        'floor_single_late_periods': m['floor']['1p']['late'],
+        'floor_single_p99_ms': m['floor']['1p']['p99_ms'],
+        'can_loop_late_periods': m['can_loop']['late'],
+        'can_loop_p50_ms': m['can_loop']['latency_ms']['p50'],
+        'can_loop_p99_ms': m['can_loop']['latency_ms']['p99'],
+        'can_loop_periods': m['can_loop']['periods'],
+        'can_loop_old_torques': m['can_loop']['counters'].get('old_torques', 0),
+        'can_bridge_cycle_us_median': m['can_cycle']['p50_us'],
     }
     for label, g in m.get('safety_gap', {}).items():
         key = 'default' if 'default' in label else 'raised'
@@ -332,6 +406,49 @@ def analysis(m: dict, h: dict) -> str:
 '''
 
 
+def analysis_floor(m: dict, h: dict) -> str:
+    """Issue 16: each loop against the floor of its layout, the fast simulator, start-up."""
+    f2, f3, ff = m['floor']['2p'], m['floor']['3p'], m['floor']['2p_fifo']
+    c, head = m['can_loop'], m['loop'][ros_loop.HEADLINE]
+
+    def against(late: int, p99: float, f: dict) -> str:
+        ok = late <= 1.5 * f['late'] and p99 <= f['p99_ms'] + 0.2
+        return (f'{late} late ({late / max(f["late"], 1):.1f}x the floor\'s {f["late"]}), p99 '
+                f'{p99:.3f} ms (floor {f["p99_ms"]:.3f} ms): {"met" if ok else "missed"}')
+    can = (against(c['late'], c['latency_ms']['p99'], f3) if c['periods'] else
+           f'not measurable: the bridge never went operational ({c["counters"]})')
+    off = m['offline']
+    return f'''## Issue 16: against the floor, the fast simulator, start-up
+
+* **Floor** (bare 1 kHz rclpy timer, EventsExecutor, same process layout; lateness of a
+  callback past one period after the previous, late = more than half a period):
+  2 processes {f2["late"]} late of {f2["periods"]} (p99 {f2["p99_ms"]:.3f} ms), 3 processes
+  {f3["late"]} (p99 {f3["p99_ms"]:.3f} ms), 2 processes at SCHED_FIFO 50 with gc.freeze
+  {ff["late"]} (p99 {ff["p99_ms"]:.3f} ms).
+* **Two-process loop as shipped** vs its floor: {against(head["late"], head["latency_ms"]["p99"], f2)}.
+  With SCHED_FIFO + gc.freeze (events_fifo) vs the FIFO floor:
+  {against(m["loop"]["events_fifo"]["late"], m["loop"]["events_fifo"]["latency_ms"]["p99"], ff)
+   if "events_fifo" in m["loop"] else "not run"}.
+* **CAN layout** (gain server, controller, bridge with simulated drives; 3 processes):
+  {can}. The bridge's cycle with the simulated drives costs {m["can_cycle"]["p50_us"]:.0f} us
+  (p50, p99 {m["can_cycle"]["p99_us"]:.0f} us), called directly; by own time:
+
+```
+{m["can_cycle"]["profile"]}
+```
+* **Offline, 6 joints**: tick by tick {_med(off["today"]):.1f}x real time with the compiled
+  kernels, {_med(off["numpy"]):.1f}x with the numpy ones; the fused compiled loop
+  {_med(off["fused"]):.0f}x (target 200x: {"met" if _med(off["fused"]) >= 200 else "missed"}).
+  Coupled six-axis robot {h["robot_coupled_realtime_factor"]:.1f}x (target 20x): per tick the
+  coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times
+  and numpy RK4 arithmetic) and the gravity feedforward
+  {h["robot_gravity_feedforward_us_median"]:.0f} us; 20x leaves 50 us for everything.
+* **Gain server start-up** (Popen to first gains): {m["startup"]["store"]:.2f} s with the
+  schedule store warm, {m["startup"]["cache_file"]:.2f} s from ``cache_file``,
+  {m["startup"]["cold"]:.2f} s cold (target 1 s).
+'''
+
+
 def _cpu(r: dict) -> str:
     return 'CPU ' + ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
 
@@ -382,7 +499,7 @@ def main(argv=None) -> int:
     (HERE / 'RESULTS.md').write_text(
         f'# Benchmark results\n\nCommand: `make bench` ({args.ros_seconds:g} s per real-time '
         f'ROS loop run; took {m["wall_s"]:.0f} s)\n\nMachine: {machine_text(m)}\n\n{text}\n\n'
-        f'{analysis(m, h)}\n{CHANGES}')
+        f'{analysis(m, h)}\n{analysis_floor(m, h)}\n{CHANGES}')
     (HERE / 'results.json').write_text(json.dumps(h, indent=2) + '\n')
     return 0
 

@@ -2,10 +2,12 @@
 
 * **6 joints**: ``JointController`` (mode robust) on ``JointPlant`` (4 exact substeps,
   friction, quantisation) following a slow sine, one tick at a time as a robot's
-  controller would run; today's steps beside the steps of before the benchmark issue.
+  controller would run, with the default (compiled, numba) kernels, with the numpy
+  kernels (the reference), and with the steps of before the benchmark issue; and the same
+  loop as one compiled call (``fj_plant_sim.closed_loop.run_closed_loop``, ``fused``).
 * **batched sec. 4.1**: the joint-step grid of ``fj-experiment`` (every pose, corner and
   method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
-  seconds per wall second.
+  seconds per wall second; and the grid but ``ppi_ff`` through ``run_closed_loop``.
 * **the six-axis robot**: the same controller with the gravity feedforward
   (``core.gravity``, every axis) on the coupled plant (``CoupledRobotPlant``: pinocchio
   ``aba``, RK4 at T/4), around pose iii, beside the decoupled loop; per tick the cost of
@@ -21,6 +23,9 @@ import time
 
 from fj_control import experiment as ex
 from fj_control.core.params import RobotConfig, load_robot
+import numpy as np
+
+from fj_plant_sim.closed_loop import run_closed_loop
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from fj_plant_sim.joint_plant import JointPlant
 
@@ -36,15 +41,27 @@ def _loop(ctrl_step, plant_step, plant, inputs) -> float:
 
 
 def offline(robot: RobotConfig | None = None, seconds: float = 2.0, repeats: int = 3) -> dict:
-    """Real-time factor of the 6-joint loop, today's and previous steps, per repeat."""
+    """Real-time factor of the 6-joint loop per repeat: default (compiled) kernels,
+    ``numpy`` kernels, the ``fused`` compiled loop, and the ``previous`` steps."""
     robot = robot or load_robot()
     period = robot.controller.period
     n = len(robot.joints)
     inputs = sine_inputs(n, int(round(seconds / period)), period)
-    out = {'today': [], 'previous': []}
+    out = {'today': [], 'numpy': [], 'fused': [], 'previous': []}
+    columns = [np.array([row[i] for row in inputs]) for i in range(4)]
+    run_closed_loop(make_controller(robot, n, 'robust'), JointPlant(robot.joints, period),
+                    *(c[:10] for c in columns))     # load the compiled loop before timing
     for _ in range(repeats):
         ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
         out['today'].append(seconds / _loop(ctrl.step, plant.step, plant, inputs))
+        ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
+        t0 = time.perf_counter()
+        run_closed_loop(ctrl, plant, *columns)
+        out['fused'].append(seconds / (time.perf_counter() - t0))
+        ctrl = make_controller(robot, n, 'robust')
+        ctrl.kernel = 'numpy'
+        plant = JointPlant(robot.joints, period, kernel='numpy')
+        out['numpy'].append(seconds / _loop(ctrl.step, plant.step, plant, inputs))
         ctrl, plant = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
         out['previous'].append(seconds / _loop(
             lambda *a: previous_controller_step(ctrl, *a),
@@ -85,8 +102,20 @@ def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:
         ex.simulate(cases, joint, controller, gains, ref)
         walls.append(time.perf_counter() - t0)
     sim = len(ref.t) * controller.period
+    # the same grid (all but the ppi_ff cascade) as one compiled loop per batch
+    rest = [c for c in cases if c.method != 'ppi_ff']
+    fused = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ctrl = ex.build_controller(rest, joint, controller, gains)
+        refs = ex.peers.shaped_references(rest, joint, controller, ref)
+        plant = JointPlant([ex.true_joint(joint, c) for c in rest], controller.period)
+        run_closed_loop(ctrl, plant, refs.position, refs.velocity, refs.acceleration, refs.jerk)
+        fused.append(time.perf_counter() - t0)
     return {'cases': len(cases), 'sim_s': sim, 'wall_s': walls,
-            'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls]}
+            'joint_sim_s_per_wall_s': [len(cases) * sim / w for w in walls],
+            'fused_cases': len(rest), 'fused_wall_s': fused,
+            'fused_joint_sim_s_per_wall_s': [len(rest) * sim / w for w in fused]}
 
 
 def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0) -> dict:
