@@ -1,7 +1,7 @@
 # CAN bridge to six CiA 402 servo drives in cyclic synchronous torque mode (0x6060 = 10).
 # ROS 2 parameter format; fj_control.can.settings.bridge_settings reads it (the joints with
 # fj_control.can.bridge_core.joints_from_parameters). Per drive: rated_torque = peak / 3
-# (shared/robot-axis-data.md), torque_limit = peak motor torque, 20-bit motor encoders
+# (the axis data sheet, docs/robot_model.md), torque_limit = peak motor torque, 20-bit motor encoders
 # (1048576 counts per revolution). Torques in N·m at the motor.
 #
 # Two buses. Per 1 ms period the bridge sends one SYNC per bus plus, per drive, RPDO1 (4

@@ -1,4 +1,5 @@
-# The reference robot (shared/robot-axis-data.md): a 165 kg-payload, 6-axis
+# The reference robot (the project's axis data sheet; its values and where they were
+# changed are in docs/robot_model.md): a 165 kg-payload, 6-axis
 # articulated robot with elastic joints. ROS 2 parameter format; every node reads it.
 # SI units; link side unless named motor_*. Velocities and limits in rad, rad/s.
 # coulomb_friction (motor side, plant only), position_limits and max_jerk are this project's

@@ -155,8 +155,10 @@ def test_nan_encoder_is_dropped_counted_and_never_propagated(ros):
 
 # -------------------------------------------------------------- trajectories ---
 
-def _bad(**change):
-    msg = move()
+def _bad(base=None, **change):
+    """``base`` (default ``move()``) with one field broken: names, the first point's
+    position / velocity / time_from_start nanosec, or the header stamp nanosec."""
+    msg = move() if base is None else base
     for key, value in change.items():
         if key == 'names':
             msg.joint_names = value
@@ -164,6 +166,8 @@ def _bad(**change):
             msg.points[0].positions = value
         elif key == 'velocity':
             msg.points[0].velocities = value
+        elif key == 'nanosec':
+            msg.points[0].time_from_start.nanosec = value
         elif key == 'stamp':
             msg.header.stamp.nanosec = value
     return msg

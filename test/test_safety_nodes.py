@@ -24,7 +24,7 @@ from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (gains_to_msg, make_joint_state, msg_to_controller_state,
                                 points_to_trajectory_msg, stamp_to_ns)
 from fj_plant_sim.joint_plant import JointPlant
-from test_nodes import MS, NAMES, TWO, Drive, Probe, controller, move, ros  # noqa: F401
+from test_nodes import MS, NAMES, TWO, Drive, Probe, _bad, controller, move, ros  # noqa: F401
 
 LIMIT = np.array([j.torque_limit for j in TWO.joints])
 
@@ -90,17 +90,7 @@ def test_hostile_encoders_trip_a_named_fault_and_future_stamps_are_dropped(ros):
 def _bad_trajectories():
     """Trajectories every one of which must be rejected (2 joints: axis1, axis6)."""
     def with_(**change):
-        msg = move(goal=(0.001, -0.001), duration=0.5)
-        for key, value in change.items():
-            if key == 'names':
-                msg.joint_names = value
-            elif key == 'position':
-                msg.points[0].positions = value
-            elif key == 'velocity':
-                msg.points[0].velocities = value
-            elif key == 'nanosec':
-                msg.points[0].time_from_start.nanosec = value
-        return msg
+        return _bad(move(goal=(0.001, -0.001), duration=0.5), **change)
     many = points_to_trajectory_msg(list(NAMES), [0.5, 0.5], [[0.0, 0.0], [0.0, 0.0]])
     return [
         with_(position=[math.nan, 0.0]), with_(position=[0.0, math.inf]),
