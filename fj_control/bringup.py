@@ -60,7 +60,8 @@ METHOD_MODES = {
 #: are offline only).
 ROS_METHODS = tuple(METHOD_MODES)
 START_TICKS = 100            # the trajectory starts at tick 100 (t = 0.1 s at 1 kHz)
-LOCKSTEP_WATCHDOG_S = 2.0    # steady-time watchdog in lockstep: longer than any tick here
+LOCKSTEP_WATCHDOG_S = 30.0   # steady-time watchdog in lockstep runs: outlasts process stalls (a cold
+                             # numba compile held a fresh clone 3 s; identify uses 60 s)
 
 
 def config_file(name: str) -> Path | None:
