@@ -284,7 +284,7 @@ def headline(m: dict) -> dict:
         'can_bridge_cycle_us_median': m['can_cycle']['p50_us'],
     }
     for label, g in m.get('safety_gap', {}).items():
-        key = 'default' if 'default' in label else 'raised'
+        key = label.replace(' intake, limit ', '_').replace(' ', '_')
         for window in ('quiet', '20000_names', '100000_points'):
             out[f'safety_gap_{key}_limit_{window}_periods'] = g[window]
     for name, r in m['loop'].items():

@@ -9,8 +9,15 @@ and publishes, one after the other with quiet windows between:
 2. a JointTrajectory with 20,000 joint names (rejected on its name count);
 3. a 100,000-point trajectory (positions, velocities, accelerations; 18 MB): with the
    default ``max_trajectory_points`` (50,000) it is rejected on its size before decoding;
-   in a second controller run with the limit raised to 200,000 it is decoded, validated,
-   checked for feasibility and prepared in the worker thread, then accepted.
+   with the limit raised to 200,000 it is decoded, validated, checked for feasibility and
+   prepared in the worker thread, then accepted;
+4. two oversized encoder messages on the controller's control-stream topic (a JointState
+   of 2.3 million positions, 18 MB; one of a million names, 13 MB): dropped by validation,
+   but taken and deserialized by the controller's own subscription first.
+
+Three controller runs (``CONFIGS``): the trajectories taken in the controller's executor
+(``trajectory_intake: thread``) with the default limit, and by the intake child process
+(``process``, the shipped configuration) with the default and the raised limit.
 
 The figure is the longest interval between two torque messages inside each window, in
 control periods (target: <= 5), beside the same figure for a quiet window (the machine's
@@ -57,32 +64,55 @@ def _messages(names: list[str]) -> dict[str, bytes]:
                                    np.zeros((m, n)), np.zeros((m, n)))
     many = points_to_trajectory_msg(names, [1.0], np.zeros((1, n)))
     many.joint_names = [names[0]] * 20_000
-    return {'20000_names': serialize_message(many), '100000_points': serialize_message(big)}
+    from sensor_msgs.msg import JointState
+    encoders = JointState(name=list(names), position=np.zeros(2_300_000).tolist())
+    named = JointState(name=[names[0]] * 1_000_000, position=[0.0] * n)
+    return {'20000_names': serialize_message(many), '100000_points': serialize_message(big),
+            'encoders_2300000_positions': serialize_message(encoders),
+            'encoders_1000000_names': serialize_message(named)}
+
+
+#: message -> the topic and type it is published on (encoders: the controller's own
+#: control-stream subscription, which no child process can take for it)
+TOPIC_OF = {'20000_names': 'trajectory', '100000_points': 'trajectory',
+            'encoders_2300000_positions': 'encoders', 'encoders_1000000_names': 'encoders'}
 
 
 SENDER = """
 import sys, time
 import rclpy, rclpy.node
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from fj_msgs_py import qos, topics
 files, quiet = sys.argv[1:-1], float(sys.argv[-1])
 rclpy.init()
 node = rclpy.node.Node('safety_gap_sender')
-pub = node.create_publisher(JointTrajectory, topics.JOINT_TRAJECTORY, qos.TRAJECTORY)
-raw = [open(f, 'rb').read() for f in files]
-while pub.get_subscription_count() == 0:
+pubs = {'trajectory': node.create_publisher(JointTrajectory, topics.JOINT_TRAJECTORY,
+                                            qos.TRAJECTORY),
+        'encoders': node.create_publisher(JointState, topics.MOTOR_ENCODERS,
+                                          qos.CONTROL_STREAM)}
+raw = [open(f.split('=')[1], 'rb').read() for f in files]
+while any(p.get_subscription_count() == 0 for p in pubs.values()):
     time.sleep(0.01)
 print('READY', flush=True)
 sys.stdin.readline()
 for f, data in zip(files, raw):
-    print('SENT', f, time.monotonic(), flush=True)
-    pub.publish(data)
-    print('DONE', f, time.monotonic(), flush=True)
+    topic, path = f.split('=')
+    print('SENT', path, time.monotonic(), flush=True)
+    pubs[topic].publish(data)
+    print('DONE', path, time.monotonic(), flush=True)
     time.sleep(quiet)
-pub.wait_for_all_acked()
+for p in pubs.values():
+    p.wait_for_all_acked()
 node.destroy_node()
 rclpy.shutdown()
 """
+
+
+#: (label, max_trajectory_points, trajectory_intake) of each controller run
+CONFIGS = (('thread intake, limit 50000', 50_000, 'thread'),
+           ('process intake, limit 50000', 50_000, 'process'),
+           ('process intake, limit 200000', 200_000, 'process'))
 
 
 def _longest_gap(arrivals, start: float, end: float) -> float:
@@ -118,18 +148,18 @@ def run(domain: int = 175, quiet_s: float = 3.0, raw: dict | None = None) -> dic
     out = {}
     with tempfile.TemporaryDirectory(prefix='fj_gap_') as tmp:
         files = []
-        for name in ('20000_names', '100000_points'):
+        for name in TOPIC_OF:
             path = Path(tmp) / name
             path.write_bytes(raw[name])
-            files.append(str(path))
-        for label, limit in (('default limit 50000', 50_000), ('limit 200000', 200_000)):
-            window = {'20000_names': quiet_s,
-                      '100000_points': quiet_s + (6.0 if limit > 100_000 else 0.0)}
+            files.append(f'{TOPIC_OF[name]}={path}')
+        for label, limit, intake in CONFIGS:
+            window = {name: quiet_s for name in TOPIC_OF}
+            window['100000_points'] = quiet_s + (6.0 if limit > 100_000 else 0.0)
             plant = _start('fj_control.nodes.plant_node', [
                 'sim_mode:=realtime', 'plant_model:=decoupled'], domain)
             controller = _start('fj_control.nodes.controller_node', [
                 'mode:=conventional', 'watchdog_periods:=2000',
-                f'max_trajectory_points:={limit}'], domain)
+                f'max_trajectory_points:={limit}', f'trajectory_intake:={intake}'], domain)
             sender = subprocess.Popen([sys.executable, '-c', SENDER] + files + [
                 str(max(window.values()))], env=_env(domain), cwd=ROOT, text=True,
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE)

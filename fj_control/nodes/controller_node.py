@@ -23,6 +23,7 @@ Read-only options: ``gravity_axes`` (+ ``urdf_file``, ``payload_mass``,
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 from rclpy.duration import Duration
@@ -40,6 +41,7 @@ from fj_control.core.preparation import TRAJECTORY, PreparationWorker
 from fj_control.core.servo import (MODES, GainUpdate, Servo, ServoSettings, Watchdog,
                                    prepare_points)
 from fj_control.core.trajectory import TrajectoryPoints
+from fj_control.nodes.trajectory_intake import TrajectoryIntake
 from fj_control.nodes import (LIVE_RANGES, declare_robot, declare_robot_model, descriptor,
                               run_node)
 from fj_msgs_py import qos, topics
@@ -60,6 +62,7 @@ _SETTINGS = {'mode': 'mode', 'controller.slope': 'slope', 'controller.ff_slope':
              'encoder_limit_margin': 'encoder_limit_margin',
              'future_stamp_tolerance': 'future_stamp_tolerance'}
 INFEASIBLE = ('reject', 'scale')
+INTAKES = ('process', 'thread')
 #: Zero-torque messages ``safe_stop`` sends (each waited for up to 0.1 s to be acknowledged).
 ZERO_TORQUE_REPEATS = 3
 #: Steady-time period [s] of the timer that applies prepared results while no tick comes.
@@ -128,6 +131,14 @@ class ControllerNode(Node):
         if self._infeasible not in INFEASIBLE:
             raise ValueError(f"parameter 'infeasible' must be one of {list(INFEASIBLE)}, got "
                              f'{self._infeasible!r}')
+        intake = self.declare_parameter('trajectory_intake', 'thread', descriptor(
+            'who takes trajectory messages off DDS: "process" (a child process, so an 18 MB '
+            'message never holds this interpreter: docs/safety.md; config/controller.yaml) '
+            'or "thread" (this node\'s executor; one-process harnesses and tests)',
+            read_only=True, constraints=f'one of {list(INTAKES)}')).value
+        if intake not in INTAKES:
+            raise ValueError(f"parameter 'trajectory_intake' must be one of {list(INTAKES)}, "
+                             f'got {intake!r}')
         gains_interval = self.declare_parameter('gains_interval', 0.01, descriptor(
             'shortest interval between two applied gains messages [s steady time]; newer '
             'ones in between are coalesced (only the newest is applied)', read_only=True,
@@ -168,8 +179,19 @@ class ControllerNode(Node):
                                                qos.DIAGNOSTICS)
         self.create_subscription(JointState, topics.MOTOR_ENCODERS, self._on_encoders,
                                  qos.CONTROL_STREAM)
-        self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY, self._on_trajectory,
-                                 qos.TRAJECTORY, raw=True)
+        self.trajectory_intake = None
+        self._intake_rejections: deque = deque()    # from the intake's reader thread
+        if intake == 'thread':
+            self.create_subscription(JointTrajectory, topics.JOINT_TRAJECTORY,
+                                     self._on_trajectory, qos.TRAJECTORY, raw=True)
+        else:
+            self.trajectory_intake = TrajectoryIntake(
+                self.resolve_topic_name(topics.JOINT_TRAJECTORY),
+                f'{self.get_name()}_trajectory_intake', self._max_bytes, qos.TRAJECTORY.depth,
+                on_trajectory=self._intake_trajectory,
+                on_too_large=lambda size: self._intake_rejections.append(size),
+                on_event=self._intake_event)
+            self.trajectory_intake.start()
         self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
                                  qos.LATCHED_READER)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
@@ -236,15 +258,38 @@ class ControllerNode(Node):
     def _on_trajectory(self, raw: bytes) -> None:
         """Serialized trajectory: size check, then to the worker (no decoding here)."""
         size = len(raw)
-        reason = ''
         if size > self._max_bytes:
-            self.counters['trajectories_too_large'] += 1
-            reason = (f'{size} bytes, more than a trajectory of max_trajectory_points '
-                      f'{self._max_points} can take ({self._max_bytes} bytes)')
+            self._too_large(size)
         else:
-            reason = self._worker.submit_trajectory(raw, size)
+            self._on_trajectory_bytes(raw, size)
+
+    def _on_trajectory_bytes(self, raw, size: int) -> None:
+        """A trajectory within the size limit, on the executor thread."""
+        reason = self._worker.submit_trajectory(raw, size)
         if reason:
             self._rejected(f'trajectory rejected: {reason}')
+
+    def _intake_trajectory(self, raw, size: int) -> None:
+        """The intake's reader thread: to the worker; a refusal is reported by the executor
+        thread (``_take_prepared``), which owns the counters and the log."""
+        reason = self._worker.submit_trajectory(raw, size)
+        if reason:
+            self._intake_rejections.append(f'trajectory rejected: {reason}')
+
+    def _too_large(self, size: int) -> None:
+        self.counters['trajectories_too_large'] += 1
+        self._rejected(f'trajectory rejected: {size} bytes, more than a trajectory of '
+                       f'max_trajectory_points {self._max_points} can take '
+                       f'({self._max_bytes} bytes)')
+
+    def _intake_event(self, text: str, level: str) -> None:
+        # one call site per severity: rclpy refuses a severity change at one call site
+        if level == 'info':
+            self.get_logger().info(text)
+        elif level == 'warn':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().error(text)
 
     def _rejected(self, reason: str) -> None:
         self.servo.reject()
@@ -295,6 +340,12 @@ class ControllerNode(Node):
 
     def _take_prepared(self) -> None:
         """Executor thread: apply what the worker finished, O(1) each."""
+        while self._intake_rejections:
+            item = self._intake_rejections.popleft()
+            if isinstance(item, int):
+                self._too_large(item)
+            else:
+                self._rejected(item)
         for result in self._worker.take():
             if result.kind == TRAJECTORY:
                 self._apply_trajectory(result)
@@ -353,12 +404,16 @@ class ControllerNode(Node):
                 self._publish_torque(self.get_clock().now().to_msg(), zero)
                 self._torque_pub.wait_for_all_acked(Duration(seconds=0.1))
         finally:
-            self._worker.stop()
-            self.follow_joint_trajectory.stop()   # FollowJointTrajectory (issue 14)
+            self._stop_message_work()
 
-    def destroy_node(self):
+    def _stop_message_work(self) -> None:
+        if self.trajectory_intake is not None:
+            self.trajectory_intake.stop()
         self._worker.stop()
         self.follow_joint_trajectory.stop()       # FollowJointTrajectory (issue 14)
+
+    def destroy_node(self):
+        self._stop_message_work()
         return super().destroy_node()
 
     @staticmethod
@@ -420,6 +475,15 @@ class ControllerNode(Node):
             level, message = DiagnosticStatus.WARN, 'waiting for encoder messages'
         else:
             level, message = DiagnosticStatus.OK, 'running'
+        intake = self.trajectory_intake
+        intake_values = {'trajectory_intake': 'thread'}
+        if intake is not None:
+            up = intake.alive and intake.ready.is_set()
+            intake_values = {'trajectory_intake': f'process {intake.pid}' if up else 'down',
+                             **intake.counters}
+            if not up and level == DiagnosticStatus.OK:
+                level, message = DiagnosticStatus.WARN, ('trajectory intake process down: no '
+                                                         'trajectories are received')
         trajectory = 'active' if s.reference.active else 'pending' if s.reference.pending \
             else 'holding'
         values = {'state': state, 'mode': s.settings.mode, 'gain_source': s.gain_source,
@@ -427,7 +491,7 @@ class ControllerNode(Node):
                   'last_rejection': self.last_rejection, **s.counters,
                   'trajectories_overwritten': s.reference.replaced,
                   'splines_rebased': s.reference.rebased, **self.counters,
-                  **self._worker.counters}
+                  **self._worker.counters, **intake_values}
         status = make_diagnostic(DIAGNOSTIC_NAME, level, message, values,
                                  hardware_id=self.get_fully_qualified_name())
         self._diag_pub.publish(make_diagnostic_array(self.get_clock().now().to_msg(), [status]))
