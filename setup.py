@@ -26,13 +26,13 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'fj-experiment = fj_control.experiment:main',
-            'fj-sim = fj_control.bringup:main',
+            'fj-experiment = fj_control.experiments.cli:main',
+            'fj-sim = fj_control.bringup.sim:main',
             'controller_node = fj_control.nodes.controller_node:main',
             'plant_node = fj_control.nodes.plant_node:main',
             'gain_server_node = fj_control.nodes.gain_server_node:main',
             'can_bridge_node = fj_control.nodes.can_bridge_node:main',
-            'fj-can = fj_control.bringup_can:main',
+            'fj-can = fj_control.bringup.can:main',
             'recorder_node = fj_control.recording:main',
             'fj-identify = fj_control.identify.cli:main',
         ],

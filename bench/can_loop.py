@@ -2,7 +2,7 @@
 
 ``launch/can.launch.py`` runs three processes; here the bridge's CAN buses are python-can
 ``virtual`` buses with the simulated CiA 402 drives in the bridge's process
-(``bringup_can.SimulatedBus``, as ``fj-can run --realtime``), the bridge in ``timer``
+(``bringup.can.SimulatedBus``, as ``fj-can run --realtime``), the bridge in ``timer``
 mode (its 1 kHz timer is the control clock), the controller in mode ``robust`` with
 ``transport_delay_periods`` 1 (CST) following a slow sine, each process with the
 EventsExecutor in a ``spin_once`` loop (the nodes' ``main()``).
@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _timed_bridge(context, robot, capacity: int):
-    from fj_control.bringup_can import SimulatedBus, bridge_joints, bridge_overrides
+    from fj_control.bringup.can import SimulatedBus, bridge_joints, bridge_overrides
     from fj_control.nodes.can_bridge_node import CanBridgeNode
     from fj_msgs_py.convert import stamp_to_ns
     from rclpy.parameter import Parameter

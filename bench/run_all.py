@@ -381,7 +381,7 @@ def analysis(m: dict, h: dict) -> str:
   ({", ".join(f'{k} {v["realtime_factor"]:.2f}x' for k, v in m["lockstep"].items())}).
   Two processes pay two DDS hops and wake-ups per tick; one process with the
   SingleThreadedExecutor pays a wait-set rebuild per callback. ``fj-sim`` (one process,
-  SingleThreadedExecutor; ``bringup.py`` is not a file of this issue) gets the
+  SingleThreadedExecutor; ``bringup/sim.py`` is not a file of this issue) gets the
   combined_events figure by passing ``executor=EventsExecutor(context=...)`` to
   ``spin_until_stopped``.
 * **Offline >= 200x real time, 6 joints: missed,

@@ -21,7 +21,7 @@ import io
 import pstats
 import time
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.params import RobotConfig, load_robot
 import numpy as np
 

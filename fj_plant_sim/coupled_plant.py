@@ -25,7 +25,7 @@ and encoder quantisation of the measured motor angle.
 Integration: classical RK4 at the fine step ``h = T / substeps`` with the torque held
 (ZOH) over the period. The fastest mode of the linearised coupled system (all six axes,
 springs and dampers, over the flange-down workspace grid and the path of
-``path_experiment``) is ``|lambda| = 751 rad/s`` (120 Hz), so the default ``h = 0.25 ms``
+``experiments.path``) is ``|lambda| = 751 rad/s`` (120 Hz), so the default ``h = 0.25 ms``
 gives ``h |lambda| = 0.19``: far inside RK4's stability region (``|h lambda| < 2.8`` on
 the imaginary axis), with amplitude error per step ``~ (h w)^6 / 144 ~ 3e-7`` and phase
 error ``~ (h w)^5 / 120 ~ 2e-6`` rad. (Along the sec. 4.2 path, 16 substeps instead of 4

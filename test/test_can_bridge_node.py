@@ -27,7 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from fj_control.bringup_can import bridge_overrides
+from fj_control.bringup.can import bridge_overrides
 from fj_control.can.bridge_core import JointConfig
 from fj_control.can.cia402 import State
 from fj_control.can.settings import ManualClock, bridge_settings

@@ -2,8 +2,8 @@
 -> simulated CiA 402 drives over JointPlant -> TPDOs -> bridge -> MOTOR_ENCODERS -> controller.
 
 Axis 1 at the nominal pose, conventional and robust (exact LMI gain), lockstep on
-python-can's virtual bus (``fj_control.bringup_can``). Against the offline experiment
-(``fj_control.experiment``, no ROS, no CAN) three things differ: the target torque is
+python-can's virtual bus (``fj_control.bringup.can``). Against the offline experiment
+(``fj_control.experiments.grid``, no ROS, no CAN) three things differ: the target torque is
 quantised to 1 per mille of the rated torque, positions travel as encoder counts (exact
 here), and a CST drive applies a torque at the SYNC after the one whose position it
 answers (one period of transport delay), which the controller compensates
@@ -14,8 +14,8 @@ CAN run is the offline loop with those changes, written out independently below.
 import numpy as np
 import pytest
 
-from fj_control import bringup_can
-from fj_control import experiment as ex
+from fj_control.bringup import can as bringup_can
+from fj_control.experiments import grid as ex
 from fj_control.can import codec
 from fj_control.core.metrics import step_metrics
 from fj_control.core.params import load_robot

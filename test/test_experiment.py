@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.metrics import servo_delay_50
 
 
@@ -64,8 +64,8 @@ def test_delay_reductions_everywhere(rows):
 
 
 def test_the_robust_row_keeps_its_constraints_in_every_case_and_the_aggressive_does_not(robot, rows):
-    """No saturation, overshoot <= 0.05 deg, zeta_min >= 0.2 (fj_control.tuning's bars)."""
-    from fj_control import tuning
+    """No saturation, overshoot <= 0.05 deg, zeta_min >= 0.2 (fj_control.experiments.tuning's bars)."""
+    from fj_control.experiments import tuning
     result, _ = rows
     limit = robot.joints[0].torque_limit
     robust = [r for r in result if r['method'] == 'robust']
@@ -109,7 +109,7 @@ def test_summary_without_conventional_rows_says_n_a_instead_of_failing():
 
 
 def test_tuning_best_is_the_feasible_row_with_the_largest_delay_reduction():
-    from fj_control.tuning import TuningRow, best
+    from fj_control.experiments.tuning import TuningRow, best
     def row(d, red, feasible):
         return TuningRow(40.0, d, 2.0 / d, red, red - 3, -10.0, 0.0, 60.0, 0.3, feasible)
     rows = [row(40, 54.0, False), row(60, 35.0, True), row(70, 26.0, True)]

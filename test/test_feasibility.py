@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.feasibility import (FeasibilityLimits, check_feasibility, evaluate,
                                          required_torque, time_scaled)
 from fj_control.core.params import RobotConfig

@@ -327,8 +327,8 @@ def _step_run(ros, through_action: bool):
     """The sec. 4.1 step (axis 1's jerk-limited reference, dense points, explicit start
     stamp) on both joints through the topic or the action, lockstep with a JointPlant;
     (torques, states, response) over the step's 2001 ticks from the start."""
-    from fj_control import bringup
-    from fj_control import experiment as ex
+    from fj_control.bringup import sim as bringup
+    from fj_control.experiments import grid as ex
     ref = ex.axis_reference(TWO.joints[0], TWO.controller.period, ex.DEFAULT_JERK)
     start = BASE + 20 * MS
     message = bringup.reference_message(list(NAMES), ref, start)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core import kernels
 from fj_control.core.joint_controller import DESIGN_FIELDS, JointController, design_joint
 from fj_control.core.params import load_robot

@@ -1,11 +1,13 @@
 """The sec. 4.2 path experiment: geometry, IK path, time scaling, and the path errors pinned."""
 import csv
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from fj_control import path_experiment as pe
+from fj_control.experiments import path as pe
+from fj_control.experiments.grid import GainBook
 
 SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
 
@@ -163,7 +165,7 @@ def test_csv_and_figures_are_written(short_run):
 def test_gravity_through_the_controller_offset_biases_robust_ff(model, robot, short_run):
     run, _, _ = short_run
     ratios = pe.design_ratios(model, robot.joints, run.ref.q[0])
-    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    books = [GainBook(j, robot.controller) for j in robot.joints]
     link, _ = pe.simulate_path('robust_ff', run.ref, model, robot.joints, robot, ratios, books,
                                gravity='offset')
     error = pe.PathDistance(SHORT)(pe.tool_points(model, link))
@@ -252,7 +254,7 @@ def test_pose_schedule_follows_the_load_inertia(short_run, model, robot):
     ratios = pe.pose_ratios(model, robot.joints, run.ref.q)
     # t = 0: the start-pose design, and the start-pose gains
     np.testing.assert_allclose(log.design[0], run.ratios, rtol=1e-12)
-    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    books = [GainBook(j, robot.controller) for j in robot.joints]
     start_k = [b.gain('scheduled_ff', float(r)) for b, r in zip(books, run.ratios)]
     np.testing.assert_allclose(log.gains[0], start_k, rtol=1e-9)   # (LMI solved anew)
     # where axis 1 is heaviest, its design is the grid point nearest M_11 at the last switch
@@ -270,7 +272,7 @@ def test_pose_schedule_follows_the_load_inertia(short_run, model, robot):
 
 
 def test_pose_schedule_is_the_gain_schedule_at_the_model_inertia(model, robot):
-    books = [pe.GainBook(j, robot.controller) for j in robot.joints[:1]] * 6
+    books = [GainBook(j, robot.controller) for j in robot.joints[:1]] * 6
     schedule = pe.PoseSchedule.for_method('robust_scheduled', model, robot.joints, books)
     q = np.array([0.3, 0.2, -0.4, 0.5, -0.6, 0.1])
     ratios = model.load_inertia(q) / np.array([j.link_inertia for j in robot.joints])
@@ -300,7 +302,7 @@ def small_grid(robot):
 
 def test_design_grid_install_gives_the_design_built_there(robot, small_grid):
     assert [len(g) for g in small_grid.ratios] == [2, 1, 1, 1, 1, 1]
-    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    books = [GainBook(j, robot.controller) for j in robot.joints]
     ctrl = pe.build_path_controller('conventional', robot.joints, robot, np.ones(6), books)
     small_grid.install(ctrl, 0, 1)
     there = pe.build_path_controller('conventional', robot.joints, robot,
@@ -315,7 +317,7 @@ def test_design_grid_install_gives_the_design_built_there(robot, small_grid):
 
 
 def test_bumpless_switch_keeps_the_torque_of_the_step(robot, small_grid):
-    books = [pe.GainBook(j, robot.controller) for j in robot.joints]
+    books = [GainBook(j, robot.controller) for j in robot.joints]
     ctrl = pe.build_path_controller('conventional', robot.joints, robot, np.ones(6), books)
     ctrl.reset(np.zeros(6))
     zero = np.zeros(6)
@@ -344,7 +346,7 @@ def test_sample_reproduces_the_grid_and_interpolates_without_evaluator(ref):
     before = ref.sample([-0.1])
     np.testing.assert_array_equal(before.q[0], ref.q[0])
     assert np.all(before.qd == 0.0) and np.all(before.qddd == 0.0)
-    plain = pe.dataclasses.replace(ref, evaluator=None)
+    plain = dataclasses.replace(ref, evaluator=None)
     mid = ref.t[:-1] + 0.3 * ref.period
     np.testing.assert_allclose(plain.sample(mid).q, ref.sample(mid).q, atol=1e-6)
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core import peers
 from fj_control.core.closed_loop import closed_loop_matrix, damping_ratios
 from fj_control.core.metrics import step_metrics

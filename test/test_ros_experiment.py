@@ -2,7 +2,7 @@
 
 A dense JointTrajectory goes out on the topic, drives the lockstep plant through the
 controller node, and the metrics from LINK_STATE_TRUE / TORQUE_COMMAND match
-``fj_control.experiment`` run offline: conventional, robust (exact LMI gain through the
+``fj_control.experiments.grid`` run offline: conventional, robust (exact LMI gain through the
 ``robust_gain_override`` parameter) and robust_scheduled (gains from the gain server).
 """
 import csv
@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from fj_control import bringup
-from fj_control import experiment as ex
+from fj_control.bringup import sim as bringup
+from fj_control.experiments import grid as ex
 from fj_control.core.metrics import step_metrics
 from fj_control.core.params import load_robot
 

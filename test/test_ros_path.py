@@ -4,14 +4,14 @@
 controller node with its gravity feedforward on every axis (``gravity_axes``), the gain
 server at the start-pose design ratios, and the plant node's coupled six-axis model
 starting in static equilibrium; the tool path error from LINK_STATE_TRUE against
-``path_experiment.simulate_path`` on the same cases (``pose_gain=False``: the gain server
+``experiments.path.simulate_path`` on the same cases (``pose_gain=False``: the gain server
 here holds the start pose's gains).
 """
 import csv
 
 import pytest
 
-from fj_control import bringup
+from fj_control.bringup import sim as bringup
 
 METHODS = ('conventional', 'robust', 'robust_ff')
 

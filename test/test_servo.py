@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.joint_controller import design_joint
 from fj_control.core.params import RobotConfig, load_robot
 from fj_control.core.schedule import GainSchedule

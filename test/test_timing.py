@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.metrics import step_metrics
 
 

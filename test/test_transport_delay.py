@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_plant_sim.joint_plant import JointPlant
 
 CASE = (1.0, 0.0, 0.0)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernels import (DAMPING, DISTURBANCE, FEEDFORWARD, GAMMA, INERTIA, K, LIMIT,
-                      MODIFICATION, MOTOR_DAMPING, MOTOR_INERTIA, OBS_GAIN, PHI, R, ROBUST_GAIN,
-                      SLOPE, SPRING_DAMPING, STIFFNESS)
+from .design_columns import (DAMPING, DISTURBANCE, FEEDFORWARD, GAMMA, INERTIA, K, LIMIT,
+                             MODIFICATION, MOTOR_DAMPING, MOTOR_INERTIA, OBS_GAIN, PHI, R,
+                             ROBUST_GAIN, SLOPE, SPRING_DAMPING, STIFFNESS)
 
 
 @njit(cache=True)

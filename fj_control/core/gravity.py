@@ -21,7 +21,7 @@ produced them (an offline sample or a ROS trajectory interpolation), with trunca
 ``O(h^2)``: at ``h`` = 5 ms, for joints swinging 0.5 rad at 2 rad/s, under 1e-4 of ``w'`` and
 ``w''`` and 3e-3 of ``w'''`` (``test/test_gravity.py``) -- and ``w`` itself is ~2 mrad.
 
-Used by ``fj_control.path_experiment`` offline and by the controller node
+Used by ``fj_control.experiments.path`` offline and by the controller node
 (``fj_control.core.servo``), so both run the same compensation.
 """
 from __future__ import annotations

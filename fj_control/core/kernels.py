@@ -22,6 +22,12 @@ import warnings
 
 import numpy as np
 
+# Column offsets of the design buffer (re-exported: callers read them as ``kernels.PHI``...).
+from .design_columns import (DAMPING, DESIGN_WIDTH, DISTURBANCE, FEEDFORWARD,  # noqa: F401
+                             GAMMA, INERTIA, K, LIMIT, MODIFICATION, MOTOR_DAMPING,
+                             MOTOR_INERTIA, OBS_GAIN, PHI, R, ROBUST_GAIN, SLOPE,
+                             SPRING_DAMPING, STIFFNESS)
+
 KERNELS = ('numba', 'numpy')
 
 #: numba is a pinned dependency; without it everything runs on the numpy path. It is
@@ -44,12 +50,6 @@ def choose_kernel(kernel: str | None = None) -> str:
     return name
 
 
-# Column offsets of the design buffer of ``joint_controller._Derived`` (DESIGN_FIELDS
-# order: phi 25, gamma 5, obs_gain 5, k 5, then one column each); checked by the tests.
-PHI, GAMMA, OBS_GAIN, K = 0, 25, 30, 35
-R, STIFFNESS, INERTIA, DAMPING, MOTOR_INERTIA, MOTOR_DAMPING, SPRING_DAMPING = range(40, 47)
-FEEDFORWARD, DISTURBANCE, SLOPE, MODIFICATION, ROBUST_GAIN, LIMIT = range(47, 53)
-DESIGN_WIDTH = 53
 
 
 class BackgroundLoad:

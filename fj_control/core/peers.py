@@ -80,7 +80,7 @@ settling are measured against the original, unshaped command.
 Integration with the batched experiment: :func:`build_ppi` (one batched P-PI of the
 cases' poses), :func:`shaped_references` (per-case (steps, cases) references; shaped
 cases use the conventional controller), :data:`PEER_METHODS`. With the six-axis path
-(``path_experiment``): :func:`build_ppi_axes` (one P-PI over the axes, each tuned by
+(``experiments.path``): :func:`build_ppi_axes` (one P-PI over the axes, each tuned by
 :func:`tune_ppi_reachable` at its own inertia) and :func:`axis_shaper` (cached
 :func:`scheduled_shaper` per axis).
 """
@@ -545,7 +545,7 @@ def shaped_references(cases, joint: JointParams, controller: ControllerParams, r
 
 
 # --------------------------------------------------------------------------------------
-# Integration with the six-axis path (sec. 4.2, ``path_experiment``)
+# Integration with the six-axis path (sec. 4.2, ``experiments.path``)
 # --------------------------------------------------------------------------------------
 
 class PPIGrid(NamedTuple):

@@ -49,235 +49,33 @@ or one that jumped further than the velocity limit allows, trips the fault in th
 tick; a stamp from the future (against the node's clock) is dropped; ``reset`` refuses a
 hold position outside the limits. Trajectories arrive as a ``PreparedTrajectory`` (built
 off the tick by :func:`prepare_points`), so activation is O(1).
+
+Two jobs, two modules beside this one: the trajectory bookkeeping (accepting, holding and
+switching plans) is :mod:`fj_control.core.trajectory_handler`; the settings, gain updates and
+schedules are :mod:`fj_control.core.servo_settings`. This module is the per-tick step
+(:class:`Servo`, :class:`Watchdog`, :func:`sanitise_torque`) and re-exports their names.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 
 from fj_control.core.joint_controller import JointController, JointDesign, design_joint
-from fj_control.core.params import ControllerParams, JointParams, RobotConfig
-from fj_control.core.schedule import GainSchedule
-from fj_control.core.trajectory import (PreparedTrajectory, TrajectoryError, TrajectoryPoints,
-                                        TrajectorySampler)
-from fj_control.core.methods import SETUPS, MethodSetup
+from fj_control.core.params import JointParams, RobotConfig
+from fj_control.core.servo_settings import (  # noqa: F401  (the settings' names, re-exported)
+    GAIN_TABLE_FIELDS, MODES, SCHEDULE_SET_FORMAT, GainUpdate, ScheduleSet, ServoSettings,
+    _anonymous, ff_controller, inertia_to_ratio, per_joint, validate_per_joint, validate_settings)
+from fj_control.core.trajectory import TrajectoryPoints
+from fj_control.core.trajectory_handler import (  # noqa: F401  (re-exported)
+    NS_PER_S, ReferenceSample, TrajectoryHandler, prepare_points)
 
-NS_PER_S = 1_000_000_000
-
-#: Controller modes and the experiment method (per-joint numbers) each one runs.
-MODES: dict[str, MethodSetup] = {
-    'conventional': SETUPS['conventional'],
-    'modified': SETUPS['modified'],
-    'robust': SETUPS['robust_scheduled'],
-    'robust_ff': SETUPS['robust_ff'],
-}
-#: Columns of the gain table the gain server publishes (the contract requires the first
-#: three; ``_ff`` are the schedule for ``robust_ff``, designed with ``ff_weight_d``).
-GAIN_TABLE_FIELDS = ('inertia_ratio', 'robust_gain_k', 'robust_P', 'robust_gain_k_ff',
-                     'robust_P_ff')
-#: Columns of one tick's state table (fj_msgs_py CONTROLLER_STATE_FIELDS order).
 STATE_COLUMNS = ('reference', 'reference_velocity', 'modified_reference', 'link_angle_estimate',
                  'link_velocity_estimate', 's', 'torque')
 
-
-# ------------------------------------------------------------------ reference ---
-
-class ReferenceSample(NamedTuple):
-    """Link reference at one tick, each (N,)."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    jerk: np.ndarray
-
-
-@dataclass(frozen=True)
-class _Pending:
-    plan: PreparedTrajectory
-    start_ns: int | None      # None: start at the next tick
-
-
-def prepare_points(points: TrajectoryPoints, n: int,
-                   assumed_start=None) -> tuple[PreparedTrajectory | None, str]:
-    """``(plan, '')`` or ``(None, reason)``: the O(points) work on a trajectory, off the tick.
-
-    Validates ``points`` for ``n`` joints and builds the :class:`PreparedTrajectory`;
-    ``assumed_start`` (position, velocity) is the start state the clamped spline is solved
-    for (see ``TrajectoryHandler.predict_start``). Never raises on bad points.
-    """
-    try:
-        if points.positions.ndim == 2 and points.positions.shape[1] != n:
-            return None, (f'trajectory has {points.positions.shape[1]} joints, '
-                          f'controller has {n}')
-        position, velocity = assumed_start if assumed_start is not None else (None, None)
-        return PreparedTrajectory(points, position, velocity), ''
-    except (TrajectoryError, ValueError, TypeError) as exc:
-        return None, str(exc)
-
-
-class TrajectoryHandler:
-    """Active trajectory, one pending (future) trajectory, and hold; on integer-ns tick time.
-
-    Each trajectory samples on its own time origin (its start stamp): the sampler is
-    built with ``start_time = 0`` and sampled at ``(t_ns - start_ns) / 1e9``, which for
-    ticks on the points' grid is bit-identical to the points' own times, so dense points
-    are reproduced exactly.
-
-    Boundary cases:
-
-    * before :meth:`reset` no position is known: :meth:`sample` raises;
-    * :meth:`submit` with ``start_ns == 0``: start at the last tick (the reference state
-      given there is the start state); before any tick, at the first tick;
-    * ``start_ns`` before the last tick: rejected (the state there is gone);
-    * a later submit replaces a pending one; at the first tick ``t >= start`` the pending
-      trajectory becomes active, starting from the previous source's state *at its start
-      time* (the active trajectory, or the hold with zero velocity and acceleration);
-    * from the trajectory's last point on: hold its last position, no trajectory active.
-    """
-
-    def __init__(self, n: int):
-        self.n = int(n)
-        self._hold: np.ndarray | None = None
-        self._active: TrajectorySampler | None = None
-        self._active_start_ns = 0
-        self._pending: _Pending | None = None
-        self.last_tick_ns: int | None = None
-        self.activation_errors: list[str] = []
-        self.replaced = 0           # pending trajectories overwritten by a later one
-        self.rebased = 0            # splines whose first segment was re-joined at activation
-
-    # --- state ------------------------------------------------------------------------
-
-    @property
-    def holding(self) -> bool:
-        """True when no trajectory is active or pending."""
-        return self._active is None and self._pending is None
-
-    @property
-    def active(self) -> bool:
-        return self._active is not None
-
-    @property
-    def pending(self) -> bool:
-        return self._pending is not None
-
-    @property
-    def sampler(self) -> TrajectorySampler | None:
-        """The active trajectory's sampler (its own time origin), or None."""
-        return self._active
-
-    @property
-    def hold_position(self) -> np.ndarray | None:
-        return None if self._hold is None else self._hold.copy()
-
-    @property
-    def end_ns(self) -> int | None:
-        """Tick time at which the active trajectory ends (None when none is active)."""
-        if self._active is None:
-            return None
-        return self._active_start_ns + round(self._active.end_time * NS_PER_S)
-
-    def reset(self, position, keep_pending: bool = False) -> None:
-        """Hold ``position`` (N,), dropping the active trajectory and (unless ``keep_pending``,
-        used at the first tick) a pending one."""
-        position = np.array(position, dtype=float)
-        if position.shape != (self.n,) or not np.all(np.isfinite(position)):
-            raise ValueError(f'hold position must be {self.n} finite values, got {position!r}')
-        self._hold = position
-        self._active = None
-        if not keep_pending:
-            self._pending = None
-
-    # --- commands -----------------------------------------------------------------------
-
-    def predict_start(self, start_ns: int = 0) -> tuple[np.ndarray, np.ndarray,
-                                                         np.ndarray] | None:
-        """The (position, velocity, acceleration) a trajectory submitted now for ``start_ns``
-        would start from, as far as known now (None before the first tick). Safe to call
-        from another thread: it reads a snapshot of immutable objects. Exact while holding,
-        and for a future ``start_ns`` over the active trajectory unless that one is
-        replaced first.
-        """
-        active, origin, hold = self._active, self._active_start_ns, self._hold
-        tick = self.last_tick_ns
-        if hold is None:
-            return None
-        start = int(start_ns) or tick
-        if active is not None and start is not None:
-            return active.sample((start - origin) / NS_PER_S)
-        return hold.copy(), np.zeros(self.n), np.zeros(self.n)
-
-    def submit(self, points: TrajectoryPoints | PreparedTrajectory, start_ns: int = 0) -> str:
-        """Queue a trajectory to start at ``start_ns`` (0 = now); '' or why it was rejected.
-
-        ``points`` is a :class:`PreparedTrajectory` (O(1) here: prepared off the tick by
-        :func:`prepare_points`) or :class:`TrajectoryPoints` (prepared here, O(points)).
-        A rejected trajectory changes nothing.
-        """
-        if isinstance(points, PreparedTrajectory):
-            plan = points
-            if plan.num_joints != self.n:
-                return f'trajectory has {plan.num_joints} joints, controller has {self.n}'
-        else:
-            guess = self.predict_start(start_ns)
-            plan, reason = prepare_points(points, self.n, None if guess is None else guess[:2])
-            if reason:
-                return reason
-        start_ns = int(start_ns)
-        if start_ns < 0:
-            return f'start stamp must be >= 0, got {start_ns} ns'
-        if start_ns == 0:
-            start = self.last_tick_ns
-        else:
-            if self.last_tick_ns is not None and start_ns < self.last_tick_ns:
-                return (f'start stamp {start_ns / NS_PER_S:.9f} s is before the current time '
-                        f'{self.last_tick_ns / NS_PER_S:.9f} s (use 0 to start now)')
-            start = start_ns
-        if self._pending is not None:
-            self.replaced += 1
-        self._pending = _Pending(plan, start)
-        return ''
-
-    def _state_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self._active is not None:
-            return self._active.sample((t_ns - self._active_start_ns) / NS_PER_S)
-        return self._hold.copy(), np.zeros(self.n), np.zeros(self.n)
-
-    def sample(self, t_ns: int) -> ReferenceSample:
-        """Reference at tick ``t_ns``; activates a due pending trajectory, ends a finished one."""
-        if self._hold is None:
-            raise RuntimeError('TrajectoryHandler.sample before reset(): no hold position')
-        t_ns = int(t_ns)
-        pending = self._pending
-        if pending is not None:
-            start = t_ns if pending.start_ns is None else pending.start_ns
-            if t_ns >= start:
-                self._pending = None
-                p, v, a = self._state_at(start)
-                try:    # O(1): the plan was prepared off the tick
-                    self._active = TrajectorySampler.from_prepared(pending.plan, 0.0, p, v, a)
-                    self._active_start_ns = start
-                    self.rebased += self._active.rebased
-                except TrajectoryError as exc:   # validated on submit; kept for safety
-                    self.activation_errors.append(str(exc))
-        self.last_tick_ns = t_ns
-        if self._active is not None:
-            tau = (t_ns - self._active_start_ns) / NS_PER_S
-            if self._active.is_done(tau):
-                self._hold = self._active.sample(tau)[0].copy()
-                self._active = None
-            else:
-                p, v, a = self._active.sample(tau)
-                return ReferenceSample(p, v, a, self._active.jerk(tau))
-        zero = np.zeros(self.n)
-        return ReferenceSample(self._hold.copy(), zero, zero.copy(), zero.copy())
-
-
-# ------------------------------------------------------------------- watchdog ---
 
 class Watchdog:
     """Encoder staleness on steady time: ``waiting`` -> ``running`` -> ``fault`` -> (reset).
@@ -345,176 +143,6 @@ def sanitise_torque(torque, limit) -> tuple[np.ndarray, np.ndarray]:
         bad = ~np.isfinite(torque)
         torque = np.where(bad, 0.0, torque)
     return np.minimum(np.maximum(torque, -limit), limit), bad   # np.clip, without its overhead
-
-
-# -------------------------------------------------------------------- schedules ---
-
-def ff_controller(controller: ControllerParams) -> ControllerParams:
-    """The design ``robust_ff`` uses for its observer, feedback and schedule (as the
-    experiment: ``controller.tracking()``, its own lambda, D and poles)."""
-    return controller.tracking()
-
-
-def _anonymous(joint: JointParams) -> JointParams:
-    return dataclasses.replace(joint, name='')
-
-
-SCHEDULE_SET_FORMAT = 'fj_control.gain_schedule_set'
-
-
-@dataclass(frozen=True)
-class ScheduleSet:
-    """Per joint, the robust-gain schedule (``robust``) and the ``robust_ff`` one."""
-
-    robust: Mapping[str, GainSchedule]
-    robust_ff: Mapping[str, GainSchedule]
-
-    @classmethod
-    def build(cls, robot: RobotConfig, cached: 'ScheduleSet | None' = None) -> 'ScheduleSet':
-        """Schedules for every joint; reuses ``cached`` ones that still match the design.
-
-        Joints with identical parameters (e.g. virtual copies of one axis) share one LMI
-        solve; each keeps its own name.
-        """
-        memo: dict[Any, dict] = {}
-        tables: dict[str, dict[str, GainSchedule]] = {'robust': {}, 'robust_ff': {}}
-        designs = {'robust': robot.controller, 'robust_ff': ff_controller(robot.controller)}
-        for kind, controller in designs.items():
-            old = getattr(cached, kind) if cached is not None else {}
-            for joint in robot.joints:
-                found = old.get(joint.name)
-                if found is not None and found.matches(joint, controller):
-                    tables[kind][joint.name] = found
-                    continue
-                key = (_anonymous(joint), controller)
-                if key not in memo:
-                    memo[key] = GainSchedule.build(joint, controller).to_dict()
-                data = dict(memo[key], joint=joint.name)
-                tables[kind][joint.name] = GainSchedule.from_dict(data)
-        return cls(robust=tables['robust'], robust_ff=tables['robust_ff'])
-
-    def matches(self, robot: RobotConfig) -> bool:
-        """Whether every joint has schedules matching ``robot``'s design."""
-        ff = ff_controller(robot.controller)
-        return all(j.name in self.robust and self.robust[j.name].matches(j, robot.controller)
-                   and j.name in self.robust_ff and self.robust_ff[j.name].matches(j, ff)
-                   for j in robot.joints)
-
-    def table(self, names: Sequence[str], ratios) -> np.ndarray:
-        """Gain table (N, 5), columns ``GAIN_TABLE_FIELDS``, at inertia ratios (N,)."""
-        rows = []
-        for name, ratio in zip(names, np.asarray(ratios, dtype=float)):
-            rho = float(ratio)
-            normal, ff = self.robust[name], self.robust_ff[name]
-            rows.append([rho, float(normal.gain(rho)), float(normal.P(rho)),
-                         float(ff.gain(rho)), float(ff.P(rho))])
-        return np.array(rows, dtype=float).reshape(len(rows), len(GAIN_TABLE_FIELDS))
-
-    def to_dict(self) -> dict:
-        """JSON-ready mapping (each schedule as ``GainSchedule.to_dict``)."""
-        return {'format': SCHEDULE_SET_FORMAT, 'version': 1,
-                'robust': {n: s.to_dict() for n, s in self.robust.items()},
-                'robust_ff': {n: s.to_dict() for n, s in self.robust_ff.items()}}
-
-    @classmethod
-    def from_dict(cls, data: Mapping) -> 'ScheduleSet':
-        """Inverse of :meth:`to_dict`; raises ValueError on a wrong format."""
-        if not isinstance(data, Mapping) or data.get('format') != SCHEDULE_SET_FORMAT:
-            raise ValueError(f'not a schedule set (format must be {SCHEDULE_SET_FORMAT!r})')
-        try:
-            return cls(robust={n: GainSchedule.from_dict(d) for n, d in data['robust'].items()},
-                       robust_ff={n: GainSchedule.from_dict(d)
-                                  for n, d in data['robust_ff'].items()})
-        except (KeyError, AttributeError, TypeError) as exc:
-            raise ValueError(f'schedule set is missing or has a bad field: {exc}') from exc
-
-
-def inertia_to_ratio(joints: Sequence[JointParams], inertia) -> np.ndarray:
-    """Load inertia J_L [kg m^2] (N,) -> ratio to each joint's nominal ``link_inertia``."""
-    inertia = np.asarray(inertia, dtype=float)
-    return inertia / np.array([j.link_inertia for j in joints])
-
-
-def per_joint(values: Sequence[float], n: int, default: float, label: str) -> np.ndarray:
-    """A per-joint array parameter: [] -> default, one value -> every joint, else N values."""
-    values = np.asarray(list(values), dtype=float)
-    if values.size == 0:
-        return np.full(n, float(default))
-    if values.size == 1:
-        return np.full(n, float(values[0]))
-    if values.size != n:
-        raise ValueError(f'{label}: {values.size} values for {n} joints (give 0, 1 or {n})')
-    return values
-
-
-def validate_per_joint(values: Sequence[float], n: int, label: str, low: float | None = None,
-                       low_inclusive: bool = True) -> str:
-    """'' if ``values`` is a valid per-joint array (0, 1 or N finite values above ``low``)."""
-    try:
-        array = per_joint(values, n, 0.0 if low is None else max(low, 0.0) + 1.0, label)
-    except (TypeError, ValueError) as exc:
-        return str(exc)
-    if not np.all(np.isfinite(array)):
-        return f'{label}: values must be finite, got {list(values)}'
-    if low is not None:
-        bad = array < low if low_inclusive else array <= low
-        if bad.any():
-            relation = '>=' if low_inclusive else '>'
-            return f'{label}: values must be {relation} {low:g}, got {list(values)}'
-    return ''
-
-
-# ------------------------------------------------------------------------ servo ---
-
-@dataclass(frozen=True)
-class ServoSettings:
-    """The live-changeable part of the controller (parameters of the node)."""
-
-    mode: str = 'robust'
-    slope: float = 40.0              # lambda of the paper's method [1/s]
-    ff_slope: float = 20.0           # lambda of robust_ff [1/s]
-    robust_gain_override: tuple[float, ...] = ()   # () none, (k,) every joint, or N values
-    redesign_threshold: float = 0.02  # relative inertia-ratio change that triggers a redesign
-    watchdog_periods: int = 50       # encoder silence [periods of steady time] before fault
-    encoder_velocity_margin: float = 1.5   # plausible jump: margin x max_velocity x dt (+4 counts)
-    encoder_limit_margin: float = 0.1      # plausible angle: position_limits +- this [rad link]
-    future_stamp_tolerance: float = 0.25   # an encoder stamp this far ahead of the clock [s]
-
-    @classmethod
-    def from_controller(cls, controller: ControllerParams, **changes) -> 'ServoSettings':
-        return cls(slope=controller.slope, ff_slope=controller.ff_slope, **changes)
-
-
-def validate_settings(s: ServoSettings, n: int) -> str:
-    """'' if ``s`` is usable for ``n`` joints, else the reason."""
-    if s.mode not in MODES:
-        return f'mode must be one of {list(MODES)}, got {s.mode!r}'
-    for label in ('slope', 'ff_slope'):
-        value = getattr(s, label)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            return f'{label} must be positive and finite, got {value!r}'
-    reason = validate_per_joint(s.robust_gain_override, n, 'robust_gain_override', low=0.0)
-    if reason:
-        return reason
-    if not (math.isfinite(s.redesign_threshold) and 0.0 <= s.redesign_threshold < 1.0):
-        return f'redesign_threshold must be in [0, 1), got {s.redesign_threshold!r}'
-    if not (isinstance(s.watchdog_periods, int) and s.watchdog_periods >= 1):
-        return f'watchdog_periods must be an integer >= 1, got {s.watchdog_periods!r}'
-    for label, low in (('encoder_velocity_margin', 1.0), ('encoder_limit_margin', 0.0),
-                       ('future_stamp_tolerance', 0.0)):
-        value = getattr(s, label)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= low):
-            return f'{label} must be finite and >= {low:g}, got {value!r}'
-    return ''
-
-
-@dataclass(frozen=True)
-class GainUpdate:
-    """Gains from the gain server, joints in the controller's order."""
-
-    inertia_ratio: np.ndarray
-    robust_gain_k: np.ndarray
-    robust_gain_k_ff: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -957,7 +585,7 @@ class Servo:
         if self.gravity is None:
             raw = self.controller.step(angle, ref.position, ref.velocity,
                                        ref.acceleration, ref.jerk)
-        else:    # as path_experiment's gravity='drive': the total is limited, and the
+        else:    # as experiments.path's gravity='drive': the total is limited, and the
             # observer and anti-windup see the controller's share of what was applied
             g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
                                        ref.jerk)

@@ -1,6 +1,6 @@
 """The identification run over CAN: CAN bridge node + simulated CiA 402 drives, lockstep.
 
-The pieces of ``fj_control.bringup_can`` (the bridge's parameters, a virtual bus with
+The pieces of ``fj_control.bringup.can`` (the bridge's parameters, a virtual bus with
 :class:`fj_plant_sim.cia402_drive.SimulatedDriveBus` stepping a ``JointPlant`` of the true
 joints on each SYNC) with :class:`runner.IdentifierNode` in the controller's place. The
 drives apply a torque one SYNC after the position it answers (CST), so the fit should
@@ -25,7 +25,7 @@ def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from fj_control.bringup_can import SimulatedBus, bridge_joints, bridge_overrides
+    from fj_control.bringup.can import SimulatedBus, bridge_joints, bridge_overrides
     from fj_control.can.settings import ManualClock
     from fj_control.nodes.can_bridge_node import CanBridgeNode
     joints, channels = bridge_joints(config, defaults={})

@@ -1,6 +1,6 @@
 """The sec. 4.1 step on the true plant with controllers designed from three parameter sets.
 
-``robust`` and ``robust_ff`` (``fj_control.experiment``: design at the nominal pose, the
+``robust`` and ``robust_ff`` (``fj_control.experiments.grid``: design at the nominal pose, the
 exact LMI gain resp. the robust_ff schedule) designed from the identified, the true and the
 untouched config parameters of one axis; each runs the -10 deg move on the true joint
 (Coulomb friction and encoder quantisation included). The identified design should reach
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fj_control import experiment as ex
+from fj_control.experiments import grid as ex
 from fj_control.core.metrics import step_metrics
 from fj_control.core.params import JointParams, RobotConfig
 from fj_plant_sim.joint_plant import JointPlant

@@ -1,6 +1,4 @@
-"""``fj-experiment``: the paper's experiments, offline (no ROS in the loop).
-
-``fj-experiment path --out DIR`` runs the sec. 4.2 six-axis path (``path_experiment.py``).
+"""The sec. 4.1 grid, offline (no ROS in the loop).
 
 ``fj-experiment joint-step --out DIR`` runs the sec. 4.1 command-following test: axis 1,
 0 -> -10 deg at maximum acceleration, load inertia {0.2, 0.5, 1, 1.5, 2} x nominal, the
@@ -11,26 +9,23 @@ every method. All cases run as one batch (one vectorised controller and plant of
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import math
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .core import peers
-from .core.closed_loop import closed_loop_matrix, damping_ratios
-from .core.joint_controller import JointController, design_joint
-from .core.methods import SETUPS, MethodSetup  # noqa: F401  (re-exported for callers)
-from .core.metrics import step_metrics
-from .core.params import ControllerParams, JointParams, RobotConfig, load_robot
-from .core.reference import Reference, jerk_limited
-from .core.robust_gain import robust_design
-from .core.schedule import GainSchedule
+from ..core import peers
+from ..core.closed_loop import closed_loop_matrix, damping_ratios
+from ..core.joint_controller import JointController, design_joint
+from ..core.methods import SETUPS, MethodSetup  # noqa: F401  (re-exported for callers)
+from ..core.metrics import step_metrics
+from ..core.params import ControllerParams, JointParams, RobotConfig, load_robot
+from ..core.reference import Reference, jerk_limited
+from ..core.robust_gain import robust_design
+from ..core.schedule import GainSchedule
 from fj_plant_sim.joint_plant import JointPlant
 
 RATIOS = (0.2, 0.5, 1.0, 1.5, 2.0)
@@ -201,8 +196,8 @@ def ideal_motor_run(joint: JointParams, case: Case, controller: ControllerParams
     The modification uses the true link state, so what is left is the method's own
     s-dynamics under the model error. Returns the link angle (steps,).
     """
-    from .core.input_modification import modified_reference
-    from .core.model import zoh
+    from ..core.input_modification import modified_reference
+    from ..core.model import zoh
     true = true_joint(joint, case)
     assumed = joint.at_inertia(case.inertia_ratio)
     jl, kk, ds, bl, r = (true.link_inertia, true.stiffness, true.spring_damping,
@@ -327,51 +322,3 @@ def summary_table(rows: list[dict], joint: JointParams, methods=METHODS) -> str:
             f'{resid:.4f}', f'{osc:.4f}', f"{max(r['overshoot_deg'] for r in rs):.3f}",
             f"{min(r['zeta_min'] for r in rs):.2f}"]) + ' |')
     return '\n'.join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fj-experiment', description=__doc__.split('\n')[0])
-    sub = parser.add_subparsers(dest='command', required=True)
-    step = sub.add_parser('joint-step', help='sec. 4.1: axis-1 10-degree move across poses')
-    step.add_argument('--out', type=Path, default=Path('results'), help='output folder')
-    step.add_argument('--config', type=Path, default=None, help='robot YAML (default config/robot.yaml)')
-    step.add_argument('--jerk', type=float, default=DEFAULT_JERK, help='reference jerk limit [rad/s^3]')
-    step.add_argument('--no-figures', action='store_true')
-    tune = sub.add_parser('tune-robust', help='sweep lambda and D of the robust method over '
-                          'the sec. 4.1 grid against its constraints (fj_control/tuning.py)')
-    tune.add_argument('--config', type=Path, default=None, help='robot YAML')
-    tune.add_argument('--slopes', type=float, nargs='+', default=None, help='lambda values')
-    tune.add_argument('--weights-d', type=float, nargs='+', default=None, help='D values')
-    sub.add_parser('path', add_help=False,
-                   help='sec. 4.2: six-axis rectangle path on the coupled plant (see path --help)')
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ['path']:
-        from .path_experiment import main_path   # imports this module: import here, not on top
-        return main_path(argv[1:])
-    args = parser.parse_args(argv)
-    if args.command == 'joint-step':
-        robot = load_robot(args.config)
-        start = time.perf_counter()
-        rows = joint_step(args.out, robot, jerk=args.jerk, figures=not args.no_figures)
-        elapsed = time.perf_counter() - start
-        print(f'# sec. 4.1 joint step: axis 1, {MOVE_DEG:g} deg, jerk-limited at {args.jerk:g} rad/s^3\n')
-        print(summary_table(rows, robot.joints[0]))
-        print()
-        print(markdown_table(rows))
-        print('\n(peer methods per case: see the CSV)')
-        print(f'\n{len(rows)} cases in {elapsed:.1f} s; table in {args.out / "joint_step.csv"}')
-    elif args.command == 'tune-robust':
-        from . import tuning
-        robot = load_robot(args.config)
-        rows = tuning.sweep(robot, args.slopes or tuning.SLOPES, args.weights_d or tuning.WEIGHTS_D)
-        print(tuning.table(rows))
-        chosen = tuning.best(rows)
-        print('\nbars: no saturation, overshoot <= %g deg, zeta_min >= %g in all 45 cases; '
-              % (tuning.MAX_OVERSHOOT_DEG, tuning.MIN_DAMPING)
-              + ('none met' if chosen is None else
-                 f'best: lambda = {chosen.slope:g}, D = {chosen.weight_d:g}'))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -20,7 +20,7 @@ def robust_gain_figure(path: Path, gains) -> None:
     lo, hi = gains.joint.inertia_range
     fine = np.geomspace(lo, hi, 60)
     coarse = np.geomspace(lo, hi, 12)
-    from .core.robust_gain import robust_design
+    from ..core.robust_gain import robust_design
     exact = [robust_design(gains.joint, float(r), gains.controller).p for r in coarse]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(coarse, exact, 'o', label='LMI (exact)')
@@ -81,7 +81,7 @@ def joint_step_figures(out: Path, ref, cases, link, torque, gains, ideal) -> Non
 
 
 def _summary_figure(path: Path, cases, link, torque, ref) -> None:
-    from .core.metrics import servo_delay_50, settling_time
+    from ..core.metrics import servo_delay_50, settling_time
     plt = _plt()
     methods = [m for m in dict.fromkeys(c.method for c in cases) if m in FIGURE_METHODS]
     poses = sorted({c.inertia_ratio for c in cases})

@@ -42,10 +42,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  #
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
-from fj_control import experiment as ex  # noqa: E402
-from fj_control.bringup import (METHOD_MODES, ROS_METHODS, START_TICKS,  # noqa: E402
-                                Recorder, config_file, load_reference, lockstep_params,
-                                reference_message, spin_until, virtual_robot)
+from fj_control.experiments import grid as ex  # noqa: E402
+from fj_control.bringup.sim import (METHOD_MODES, ROS_METHODS, START_TICKS,  # noqa: E402
+                                    Recorder, config_file, load_reference, lockstep_params,
+                                    reference_message, spin_until, virtual_robot)
 from fj_control.can import codec  # noqa: E402
 from fj_control.can.bridge_core import JointConfig  # noqa: E402
 from fj_control.can.settings import ManualClock  # noqa: E402
@@ -335,7 +335,7 @@ def can_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
                    jerk: float = ex.DEFAULT_JERK, corners=((1.0, 0.0, 0.0),),
                    damping: bool = True, cache_file: Path | None = None, tap: bool = False,
                    runs: dict | None = None, transport_delay: int = 1) -> list[dict]:
-    """Sec. 4.1 over CAN (lockstep): one row per case, as ``experiment.joint_step``.
+    """Sec. 4.1 over CAN (lockstep): one row per case, as ``experiments.grid.joint_step``.
 
     Default: the nominal axis-1 case. Per method one controller and one bridge of N
     virtual joints (copies of axis 1, one per corner), each a simulated drive on one
@@ -365,7 +365,7 @@ def can_joint_step(out: Path | None, robot: RobotConfig | None = None, methods=R
 
 
 def offline_rows(rows: Sequence[dict], robot: RobotConfig, jerk: float) -> list[dict]:
-    """The offline experiment (``fj_control.experiment``) for the cases of ``rows``."""
+    """The offline experiment (``fj_control.experiments.grid``) for the cases of ``rows``."""
     joint, controller = robot.joints[0], robot.controller
     ref = ex.axis_reference(joint, controller.period, jerk)
     cases = [ex.Case(r['inertia_ratio'], r['inertia_error'], r['stiffness_error'], r['method'])
@@ -458,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
         return run('timer' if getattr(args, 'realtime', False) else 'lockstep',
                    getattr(args, 'mode', None), getattr(args, 'record', None))
     robot = load_robot(args.config)
-    from fj_control.bringup import default_corners
+    from fj_control.bringup.sim import default_corners
     corners = default_corners() if args.grid else [(1.0, 0.0, 0.0)]
     start = time.perf_counter()
     rows = can_joint_step(args.out, robot, methods=tuple(args.methods), jerk=args.jerk,

@@ -36,7 +36,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from fj_control import experiment as ex  # noqa: E402
+from fj_control.experiments import grid as ex  # noqa: E402
 from fj_control.core.params import RobotConfig, load_robot  # noqa: E402
 from fj_control.nodes import (default_robot_file, robot_overrides,  # noqa: E402
                               spin_until_stopped, stop_on_signals)
@@ -296,7 +296,7 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
     """Sec. 4.2 through the ROS nodes (lockstep), beside the offline run of the same cases.
 
     Per method: the gain server at the start-pose design ratios ``M_ii(q_0)/link_inertia``
-    (static, as ``path_experiment.simulate_path`` with ``pose_gain=False``), the controller
+    (static, as ``experiments.path.simulate_path`` with ``pose_gain=False``), the controller
     with the gravity feedforward on every axis (``gravity_axes``: the offline
     ``gravity='drive'``), the plant node's coupled model starting in static equilibrium at
     the path's first pose; the path's joint reference goes out as one dense
@@ -304,7 +304,7 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
     LINK_STATE_TRUE, as offline. With ``offline`` each row also carries the offline errors
     and the relative differences [%]. Writes ``out/path_ros.csv`` when ``out`` is given.
     """
-    from fj_control import path_experiment as pe
+    from fj_control.experiments import path as pe
     from fj_control.core.gravity import GRAVITY_AXES
     from fj_control.core.robot_model import RobotModel
     robot = robot or load_robot()

@@ -22,9 +22,9 @@ from typing import Sequence
 
 import numpy as np
 
-from . import experiment as ex
-from .core.metrics import step_metrics
-from .core.params import RobotConfig
+from . import grid as ex
+from ..core.metrics import step_metrics
+from ..core.params import RobotConfig
 
 MAX_OVERSHOOT_DEG = 0.05
 MIN_DAMPING = 0.2
