@@ -19,6 +19,7 @@ setup(
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.urdf')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},   # colcon test: runs pytest (pytest.ini: test/)
     zip_safe=True,
     maintainer='fj_control developers',
     maintainer_email='fj-control@example.com',
