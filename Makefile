@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= 77
 export MPLBACKEND := Agg
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench results-doc clean
 
 setup: $(STAMP)
 
@@ -40,6 +40,12 @@ demo: $(STAMP)
 	$(BIN)/fj-sim path --out $(OUT)/path
 	$(BIN)/fj-identify sim --true-params config/examples/true_robot.yaml --joint axis1 \
 		--periods 4 --compare --out $(OUT)/identify
+	@# do docs/results.md and the README still show these numbers? (reports, never fails the demo)
+	-$(BIN)/python -m docs_tools.results --results $(OUT)
+
+# Rewrite the generated tables of docs/results.md and README.md from the CSVs of make demo.
+results-doc: $(STAMP)
+	$(BIN)/python -m docs_tools.results --results $(OUT) --write
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test
