@@ -8,13 +8,13 @@ A generated table sits between two markers in a markdown file::
     | conventional | 47.0 / 72 | ... |
     <!-- /results:NAME -->
 
-The markers start their lines. Each row is keyed by its first cell. :func:`render` turns result rows -- the CSV rows of
-``fj-experiment joint-step`` (``results/joint_step.csv``) and of ``fj-experiment path``
-(``results/path/path.csv``), or the same rows straight from the experiment functions --
-and ``bench/results.json`` (``make bench``, committed) -- into cells per table and key;
-a cell the rows cannot give (``path.csv`` has four of the path table's columns) is
-``None`` and left as it is. :func:`mismatches` lists every
-rendered cell that differs from the file, :func:`update` writes them in.
+The markers start their lines. Each row is keyed by its first cell. :func:`render` turns
+result rows -- the CSV rows of ``fj-experiment joint-step`` (``results/joint_step.csv``)
+and of ``fj-experiment path`` (``results/path/path.csv``), or the same rows straight from
+the experiment functions -- and ``bench/results.json`` (``make bench``, committed) -- into
+cells per table and key; a cell the rows cannot give (``path.csv`` has four of the path
+table's columns) is ``None`` and left as it is. :func:`mismatches` lists every rendered
+cell that differs from the file, :func:`update` writes them in.
 
 Command line (after ``make demo``)::
 
