@@ -31,7 +31,7 @@ ROSDEP = {
     'numpy': 'python3-numpy', 'numba': 'python3-numba', 'scipy': 'python3-scipy',
     'cvxpy': 'python3-cvxpy-pip', 'yaml': 'python3-yaml', 'can': 'python3-can',
     'canopen': 'canopen-pip', 'ruckig': 'python3-ruckig-pip', 'matplotlib': 'python3-matplotlib',
-    'rosbags': 'python3-rosbags-pip',
+    'rosbags': 'python3-rosbags-pip', 'tqdm': 'python3-tqdm',
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
 }
 TEST_ONLY = {'pytest', 'hypothesis'}          # imported only under test/: a test_depend is enough
@@ -47,7 +47,7 @@ DISTRIBUTION = {
     'std_srvs': 'ros-jazzy-std-srvs', 'rosgraph_msgs': 'ros-jazzy-rosgraph-msgs',
     'pinocchio': 'pin', 'numpy': 'numpy', 'numba': 'numba', 'scipy': 'scipy', 'cvxpy': 'cvxpy',
     'yaml': 'pyyaml', 'can': 'python-can', 'canopen': 'canopen', 'ruckig': 'ruckig',
-    'matplotlib': 'matplotlib', 'rosbags': 'rosbags', 'pytest': 'pytest',
+    'matplotlib': 'matplotlib', 'rosbags': 'rosbags', 'tqdm': 'tqdm', 'pytest': 'pytest',
     'hypothesis': 'hypothesis',
 }
 # imports with no PyPI distribution, and why
