@@ -199,17 +199,18 @@ BENCH_FILE = REPO / 'bench' / 'results.json'
 
 
 def bench_table(bench: dict) -> dict[str, Cells]:
-    """The README's performance table from ``bench/results.json`` (``make bench``)."""
+    """The README's performance table from ``bench/results.json`` (``make bench``): the
+    measured cell per figure (the target column is text, not generated)."""
     b = bench
     return {
-        'core step, 6 joints': [f"{b['core_step_6j_us_median']:.1f} µs median, p99 {b['core_step_6j_us_p99']:.0f} µs"],
+        'core step, 6 joints': [f"{b['core_step_6j_us_median']:.1f} µs median, p99 {b['core_step_6j_us_p99']:.0f} µs", None],
         '1 kHz loop over ROS, 2 processes': [
             f"encoder→torque p50 {b['ros_loop_latency_p50_ms']:.2f} ms, p99 {b['ros_loop_latency_p99_ms']:.2f} ms; "
-            f"{b['ros_loop_late_periods']:,} late of {b['ros_loop_periods']:,} periods"],
-        'lockstep over ROS, 6 joints': [f"{b['lockstep_ros_realtime_factor']:.1f}× real time"],
-        'offline, 6 joints, tick by tick': [f"{b['offline_realtime_factor']:.1f}× real time"],
-        'offline six-axis coupled robot': [f"{b['robot_coupled_realtime_factor']:.1f}× real time"],
-        'robust-gain LMI / gain lookup': [f"{b['lmi_solve_ms_median']:.1f} ms / {b['gain_lookup_us_median']:.2f} µs"],
+            f"{b['ros_loop_late_periods']:,} late of {b['ros_loop_periods']:,} periods", None],
+        'lockstep over ROS, 6 joints': [f"{b['lockstep_ros_realtime_factor']:.1f}× real time", None],
+        'offline, 6 joints, tick by tick': [f"{b['offline_realtime_factor']:.1f}× real time", None],
+        'offline six-axis coupled robot': [f"{b['robot_coupled_realtime_factor']:.1f}× real time", None],
+        'robust-gain LMI / gain lookup': [f"{b['lmi_solve_ms_median']:.1f} ms / {b['gain_lookup_us_median']:.2f} µs", None],
     }
 
 

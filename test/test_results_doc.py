@@ -92,6 +92,7 @@ def test_performance_table_matches_bench_results(texts):
     assert doc.mismatches(texts['README.md'], doc.render(bench=bench)) == [
         "readme-bench/core step, 6 joints/column 2: file '24.3 µs median, p99 57 µs', "
         "results '48.5 µs median, p99 57 µs'"]
+    assert doc.parse(texts['README.md'], 'readme-bench')['core step, 6 joints'][1] == '≤ 50 µs: **met**'
 
 
 def _synthetic_rows():
