@@ -179,7 +179,11 @@ def table(m: dict) -> str:
                      f'[periods]', f'{max(g["20000_names"], g["100000_points"]):.0f}',
                      f'20,000 names {g["20000_names"]:.0f}; 100,000 points '
                      f'{g["100000_points"]:.0f}', f'quiet window {g["quiet"]:.0f}',
-                     'longest interval between torque messages; target <= 5 (issue 11)'))
+                     'longest interval between torque messages; target <= 5 (issue 11); '
+                     'not on the trajectory topic: oversized encoders '
+                     f'{g.get("encoders_2300000_positions", float("nan")):.0f} / '
+                     f'{g.get("encoders_1000000_names", float("nan")):.0f}, a 100,000-point '
+                     f'action goal {g.get("action_goal_100000_points", float("nan")):.0f}'))
     for key, f in m['floor'].items():
         fifo = ', SCHED_FIFO 50 + gc.freeze' if f['realtime'] else ''
         rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es){fifo} [ms late]',
@@ -285,8 +289,9 @@ def headline(m: dict) -> dict:
     }
     for label, g in m.get('safety_gap', {}).items():
         key = label.replace(' intake, limit ', '_').replace(' ', '_')
-        for window in ('quiet', '20000_names', '100000_points'):
-            out[f'safety_gap_{key}_limit_{window}_periods'] = g[window]
+        for window, value in g.items():
+            if window != 'torques':
+                out[f'safety_gap_{key}_{window}_periods'] = value
     for name, r in m['loop'].items():
         out[f'ros_loop_{name}_latency_p50_ms'] = r['latency_ms']['p50']
         out[f'ros_loop_{name}_latency_p99_ms'] = r['latency_ms']['p99']

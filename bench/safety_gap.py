@@ -13,7 +13,9 @@ and publishes, one after the other with quiet windows between:
    prepared in the worker thread, then accepted;
 4. two oversized encoder messages on the controller's control-stream topic (a JointState
    of 2.3 million positions, 18 MB; one of a million names, 13 MB): dropped by validation,
-   but taken and deserialized by the controller's own subscription first.
+   but taken and deserialized by the controller's own subscription first;
+5. the 100,000-point trajectory as a FollowJointTrajectory goal (rclpy's action server
+   takes and deserializes goals in the controller's process; rejected on its point count).
 
 Three controller runs (``CONFIGS``): the trajectories taken in the controller's executor
 (``trajectory_intake: thread``) with the default limit, and by the intake child process
@@ -69,13 +71,15 @@ def _messages(names: list[str]) -> dict[str, bytes]:
     named = JointState(name=[names[0]] * 1_000_000, position=[0.0] * n)
     return {'20000_names': serialize_message(many), '100000_points': serialize_message(big),
             'encoders_2300000_positions': serialize_message(encoders),
-            'encoders_1000000_names': serialize_message(named)}
+            'encoders_1000000_names': serialize_message(named),
+            'action_goal_100000_points': serialize_message(big)}
 
 
 #: message -> the topic and type it is published on (encoders: the controller's own
 #: control-stream subscription, which no child process can take for it)
 TOPIC_OF = {'20000_names': 'trajectory', '100000_points': 'trajectory',
-            'encoders_2300000_positions': 'encoders', 'encoders_1000000_names': 'encoders'}
+            'encoders_2300000_positions': 'encoders', 'encoders_1000000_names': 'encoders',
+            'action_goal_100000_points': 'action'}
 
 
 SENDER = """
@@ -94,12 +98,29 @@ pubs = {'trajectory': node.create_publisher(JointTrajectory, topics.JOINT_TRAJEC
 raw = [open(f.split('=')[1], 'rb').read() for f in files]
 while any(p.get_subscription_count() == 0 for p in pubs.values()):
     time.sleep(0.01)
+action = None
+try:
+    from control_msgs.action import FollowJointTrajectory
+    from rclpy.action import ActionClient
+    from rclpy.serialization import deserialize_message
+    action = ActionClient(node, FollowJointTrajectory, '/controller/follow_joint_trajectory')
+    action.wait_for_server(timeout_sec=60.0)
+except ImportError:
+    pass
 print('READY', flush=True)
 sys.stdin.readline()
 for f, data in zip(files, raw):
     topic, path = f.split('=')
-    print('SENT', path, time.monotonic(), flush=True)
-    pubs[topic].publish(data)
+    if topic == 'action':
+        if action is None:
+            continue
+        goal = FollowJointTrajectory.Goal(
+            trajectory=deserialize_message(data, JointTrajectory))
+        print('SENT', path, time.monotonic(), flush=True)
+        action.send_goal_async(goal)
+    else:
+        print('SENT', path, time.monotonic(), flush=True)
+        pubs[topic].publish(data)
     print('DONE', path, time.monotonic(), flush=True)
     time.sleep(quiet)
 for p in pubs.values():
@@ -155,6 +176,7 @@ def run(domain: int = 175, quiet_s: float = 3.0, raw: dict | None = None) -> dic
         for label, limit, intake in CONFIGS:
             window = {name: quiet_s for name in TOPIC_OF}
             window['100000_points'] = quiet_s + (6.0 if limit > 100_000 else 0.0)
+            window['action_goal_100000_points'] = quiet_s + 6.0   # the sender builds it first
             plant = _start('fj_control.nodes.plant_node', [
                 'sim_mode:=realtime', 'plant_model:=decoupled'], domain)
             controller = _start('fj_control.nodes.controller_node', [
