@@ -32,6 +32,8 @@ setup(
             'plant_node = fj_control.nodes.plant_node:main',
             'gain_server_node = fj_control.nodes.gain_server_node:main',
             'can_bridge_node = fj_control.nodes.can_bridge_node:main',
+            'can_composed = fj_control.nodes.composed:main_can',
+            'sim_composed = fj_control.nodes.composed:main_sim',
             'fj-can = fj_control.bringup_can:main',
             'recorder_node = fj_control.recording:main',
             'fj-identify = fj_control.identify.cli:main',

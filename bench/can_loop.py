@@ -38,7 +38,6 @@ ROOT = Path(__file__).resolve().parent.parent
 def _timed_bridge(context, robot, capacity: int):
     from fj_control.bringup_can import SimulatedBus, bridge_joints, bridge_overrides
     from fj_control.nodes.can_bridge_node import CanBridgeNode
-    from fj_msgs_py.convert import stamp_to_ns
     from rclpy.parameter import Parameter
 
     joints, channels = bridge_joints(robot)
@@ -72,13 +71,14 @@ def _timed_bridge(context, robot, capacity: int):
                 self.count += 1
             super()._publish_encoders(stamp_ns)
 
-        def _on_torque(self, msg) -> None:
+        def apply_torque(self, stamp, effort) -> None:
+            # both layouts: the torque message's callback, or the composed direct call
             now = time.perf_counter_ns()
-            k = self.index.pop(stamp_to_ns(msg.header.stamp), None)
+            k = self.index.pop(stamp, None)
             if k is not None:
                 self.t_recv[k] = now
                 self.first_torque = True
-            super()._on_torque(msg)
+            super().apply_torque(stamp, effort)
 
     TimedBridge.tick_of = np.zeros(capacity, dtype=np.int64)
     relaxed = [Parameter('drive_rpdo_timeout', value=0.1),
@@ -104,33 +104,46 @@ def _child(args) -> int:
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     total = args.warmup + args.duration
     capacity = int((total + 60.0) / robot.controller.period)
-    bridge, buses = None, {}
-    if args.role == 'controller':
+    bridge, buses, loop, nodes = None, {}, None, []
+
+    def controller():
         from fj_control.nodes.controller_node import ControllerNode
         node = ControllerNode(context=context, parameter_overrides=robot_overrides(robot) + [
             Parameter('transport_delay_periods', value=1)])
         from .ros_loop import _trajectory
         reason = node.servo.submit(_trajectory(len(robot.joints), total + 120.0))
         assert not reason, reason
+        return node
+    if args.role == 'controller':
+        node = controller()
+    elif args.role == 'composed':      # controller + bridge, one executor, direct coupling
+        from fj_control.nodes.composed import DirectLoop
+        node, buses = _timed_bridge(context, robot, capacity)
+        bridge = node
+        nodes = [controller()]
+        loop = DirectLoop(nodes[0], bridge)
     elif args.role == 'gain':
         from fj_control.nodes.gain_server_node import GainServerNode
         node = GainServerNode(context=context, parameter_overrides=robot_overrides(robot))
     else:
         node, buses = _timed_bridge(context, robot, capacity)
         bridge = node
-    if args.realtime:
-        from fj_control.nodes.realtime import RealtimeOptions, apply_realtime
-        apply_realtime(RealtimeOptions(gc_freeze=True, fifo_priority=args.realtime),
-                       node.get_logger())
+    if args.role != 'gain':
+        apply_options(node, args.rt)
     executor = _make_executor('events', context)
-    executor.add_node(node)
+    for n in [node] + nodes:
+        executor.add_node(n)
     collector = _GcTimer()
+    if loop is not None:
+        loop.start()
     print('READY', flush=True)
     phase, start, t_start = 'waiting', 0, 0.0
     deadline = time.monotonic() + 120.0 + total
     try:
         while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.0 if loop is not None and loop.pending else 0.1)
+            if loop is not None:
+                loop.run_pending()
             if bridge is None or phase == 'done':
                 continue
             now = time.monotonic()
@@ -150,11 +163,32 @@ def _child(args) -> int:
     finally:
         Path(f'{args.result}.{args.role}.gc').write_text(json.dumps(collector.report()))
         executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
+        for n in nodes + [node]:
+            n.destroy_node()
         for bus in buses.values():
             bus.close()
         rclpy.try_shutdown(context=context)
     return 0
+
+
+#: Real-time option sets of the runs (``--rt``): name -> realtime_params values
+RT = {
+    'none': {},
+    'gc_freeze': {'gc_freeze': True},
+    'gc_manual': {'gc_freeze': True, 'gc_threshold0': 0, 'gc_collect_period': 0.1},
+    'fifo': {'gc_freeze': True, 'fifo_priority': 50},
+    'fifo_switch': {'gc_freeze': True, 'fifo_priority': 50, 'switch_interval': 0.0005},
+}
+
+
+def apply_options(node, name: str) -> dict:
+    """The real-time option set ``name`` (:data:`RT`) on this process, as the nodes'
+    ``realtime.*`` parameters would (``nodes/realtime_params.start_realtime``)."""
+    from fj_control.nodes.realtime import RealtimeOptions
+    from fj_control.nodes.realtime_params import start_realtime
+    spec = dict(RT[name])
+    period = spec.pop('gc_collect_period', 0.0)
+    return start_realtime(node, RealtimeOptions(**spec), period)
 
 
 def _write(path: str, b, start: int, end: int, counters0: dict) -> None:
@@ -177,26 +211,32 @@ def _write(path: str, b, start: int, end: int, counters0: dict) -> None:
         'counters': {key: b.counters[key] - counters0.get(key, 0) for key in b.counters}}))
 
 
-def run(duration: float = 30.0, warmup: float = 3.0, domain: int = 155, realtime: int = 0
-        ) -> dict:
-    """The CAN layout for ``duration`` s: latency, late periods, CPU, GC, the counters."""
+def run(duration: float = 30.0, warmup: float = 3.0, domain: int = 155, rt: str = 'none',
+        layout: str = 'separate') -> dict:
+    """The CAN layout for ``duration`` s: latency, late periods, CPU, GC, the counters.
+
+    ``layout`` separate: gain server, controller, bridge (3 processes, DDS both ways);
+    composed: gain server and the composed controller + bridge (2 processes, the 1 kHz path
+    a direct call). ``rt``: the real-time option set (:data:`RT`) of the loop processes."""
+    roles = ('gain', 'controller', 'bridge') if layout == 'separate' else ('gain', 'composed')
+    loop_role = roles[-1]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain),
                PYTHONDONTWRITEBYTECODE='1')
     with tempfile.TemporaryDirectory(prefix='fj_can_') as tmp:
         result = str(Path(tmp) / 'bridge.json')
         procs: dict[str, subprocess.Popen] = {}
         try:
-            for role in ('gain', 'controller', 'bridge'):
+            for role in roles:
                 procs[role] = subprocess.Popen(
                     [sys.executable, '-m', 'bench.can_loop', '--child', role, '--duration',
                      str(duration), '--warmup', str(warmup), '--result', result,
-                     '--realtime', str(realtime)], env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                     '--rt', rt], env=env, cwd=ROOT, stdout=subprocess.PIPE,
                     text=True)
                 _wait_for(procs[role], 'READY', 120.0)
-            _wait_for(procs['bridge'], 'WINDOW start', 120.0)
+            _wait_for(procs[loop_role], 'WINDOW start', 120.0)
             cpu0 = {r: _cpu_seconds(p.pid) for r, p in procs.items()}
             t0 = time.monotonic()
-            _wait_for(procs['bridge'], 'WINDOW end', duration + 60.0)
+            _wait_for(procs[loop_role], 'WINDOW end', duration + 60.0)
             wall = time.monotonic() - t0
             cpu = {r: 100 * (_cpu_seconds(p.pid) - cpu0[r]) / wall for r, p in procs.items()}
             rss = {r: _peak_rss_mb(p.pid) for r, p in procs.items()}
@@ -211,7 +251,7 @@ def run(duration: float = 30.0, warmup: float = 3.0, domain: int = 155, realtime
             'tick_lateness': floor.lateness(np.cumsum([0] + [int(v * 1e6) for v in
                                                              data['tick_interval_ms']]), 1e-3),
             'counters': data['counters'], 'cpu_percent': cpu, 'peak_rss_mb': rss, 'gc': gc,
-            'duration_s': duration, 'realtime': realtime}
+            'duration_s': duration, 'rt': rt, 'layout': layout}
 
 
 def cycle_cost(cycles: int = 500, top: int = 8) -> dict:
@@ -259,16 +299,20 @@ def main(argv=None) -> int:
     parser.add_argument('--duration', type=float, default=20.0)
     parser.add_argument('--warmup', type=float, default=3.0)
     parser.add_argument('--result', default='')
-    parser.add_argument('--realtime', type=int, default=0)
+    parser.add_argument('--rt', default='none', choices=sorted(RT),
+                        help='real-time option set of the loop processes')
+    parser.add_argument('--layout', default='separate', choices=['separate', 'composed'])
     parser.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', 155)))
     args = parser.parse_args(argv)
     if args.child:
         args.role = args.child
         return _child(args)
-    loop = run(args.duration, args.warmup, args.domain, args.realtime)
-    base = floor.run(3, args.duration, 2.0, domain=args.domain, realtime=args.realtime)
-    print(json.dumps({'can_loop': {k: v for k, v in loop.items() if k != 'gc'},
-                      'floor': {k: v for k, v in base.items() if k != 'gc'}}, indent=1))
+    loop = run(args.duration, args.warmup, args.domain, args.rt, args.layout)
+    processes = 3 if args.layout == 'separate' else 2
+    base = floor.run(processes, args.duration, 2.0, domain=args.domain,
+                     realtime=RT[args.rt].get('fifo_priority', 0))
+    print(json.dumps({'can_loop': loop, 'floor': {k: v for k, v in base.items() if k != 'gc'}},
+                     indent=1))
     return 0
 
 

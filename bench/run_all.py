@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import (can_loop, core_step, floor, machine, ros_loop, safety_gap, sim_speed, startup,
-               synthesis)
+from . import (can_loop, core_step, floor, loops, machine, ros_loop, safety_gap, sim_speed,
+               startup, synthesis)
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -75,10 +75,14 @@ def measure(ros_seconds: float) -> dict:
     # the floor in each layout (bare 1 kHz rclpy timer, EventsExecutor, idle neighbours)
     # and the CAN layout as shipped (3 processes), shorter runs: the bench stays ~10 min
     short = min(ros_seconds, 20.0)
-    out['floor'] = {f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)}
-    out['floor']['2p_fifo'] = floor.run(2, short, domain=154, realtime=50)
+    # issue 16: the CAN layouts (separate, composed; GC and FIFO option sets) beside their
+    # floors (bench.loops)
+    out['loops'] = loops.measure(short, domain=140)
+    out['floor'] = {'1p': floor.run(1, short, domain=151), **out['loops']['floor']}
+    if '2p_fifo' not in out['floor']:
+        out['floor']['2p_fifo'] = floor.run(2, short, domain=154, realtime=50)
     out['can_cycle'] = can_loop.cycle_cost()
-    out['can_loop'] = can_loop.run(short, domain=155)
+    out['can_loop'] = out['loops']['can']['separate']
     out['wall_s'] = time.monotonic() - t0
     return out
 
@@ -299,6 +303,8 @@ def headline(m: dict) -> dict:
             out[f'ros_loop_{name}_peak_rss_{role}_mb'] = rss
     for name, r in m['lockstep'].items():
         out[f'lockstep_{name}_realtime_factor'] = r['realtime_factor']
+    if 'loops' in m:
+        out.update(loops.headline(m['loops']))
     for key, cpu in m['idle'].items():
         out[f'idle_cpu_{key.replace(" ", "_")}_percent'] = cpu
     return out
@@ -499,7 +505,8 @@ def main(argv=None) -> int:
     (HERE / 'RESULTS.md').write_text(
         f'# Benchmark results\n\nCommand: `make bench` ({args.ros_seconds:g} s per real-time '
         f'ROS loop run; took {m["wall_s"]:.0f} s)\n\nMachine: {machine_text(m)}\n\n{text}\n\n'
-        f'{analysis(m, h)}\n{analysis_floor(m, h)}\n{CHANGES}')
+        f'{analysis(m, h)}\n{analysis_floor(m, h)}\n## The CAN layouts against their floors '
+        f'(bench.loops)\n\n{loops.table(m["loops"])}\n\n{CHANGES}')
     (HERE / 'results.json').write_text(json.dumps(h, indent=2) + '\n')
     return 0
 

@@ -1,7 +1,7 @@
 """fj_control on a robot PC with CiA 402 drives on SocketCAN: gain server, controller, CAN bridge.
 
     ros2 launch fj_control can.launch.py [mode:=robust] [bridge_config:=/path/can_bridge.yaml]
-        [recorder:=true] [record_file:=run.mcap]
+        [recorder:=true] [record_file:=run.mcap] [composed:=true|false]
 
 Bring the interfaces up first (the bitrate is set on the link, not by the node)::
 
@@ -15,7 +15,11 @@ throughout (no /clock): the bridge's 1 kHz timer is the control clock. The bridg
 the drives up once the controller is matched; after any fault it holds every drive in
 quick stop until ``ros2 service call /can_bridge/reset std_srvs/srv/Trigger`` (reset the
 controller too: ``/controller/reset``). ``fj-can run`` brings up the same nodes over
-simulated drives where there is no CAN hardware. ``recorder:=true`` adds the recorder node:
+simulated drives where there is no CAN hardware. ``composed:=true`` runs controller and
+bridge as one process (``can_composed``): the bridge's cycle calls the controller's tick
+directly and the torque goes straight back, no DDS hop in the 1 kHz path (the topics are
+still published); ``realtime.*`` parameters (SCHED_FIFO, mlockall, CPUs, GC) in
+controller.yaml apply to that process (docs/performance.md). ``recorder:=true`` adds the recorder node:
 /fj/* and /diagnostics into an MCAP file, in system time (docs/recording.md). Arguments
 override the YAML files (docs/launch.md says why robot.yaml's section is "/**/*").
 """
@@ -25,11 +29,13 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'fj_control'
+#: composed:= default, chosen by measurement (docs/performance.md)
+COMPOSED_DEFAULT = 'false'
 
 
 def generate_launch_description():
@@ -37,6 +43,9 @@ def generate_launch_description():
     robot = os.path.join(config, 'robot.yaml')
     controller = os.path.join(config, 'controller.yaml')
     bridge = LaunchConfiguration('bridge_config')
+    composed = IfCondition(LaunchConfiguration('composed'))
+    separate = IfCondition(PythonExpression(["'", LaunchConfiguration('composed'),
+                                             "' != 'true'"]))
     return LaunchDescription([
         DeclareLaunchArgument('mode', default_value='robust',
                               choices=['conventional', 'modified', 'robust', 'robust_ff'],
@@ -50,12 +59,22 @@ def generate_launch_description():
                               description='recording file ("" = fj_<date>_<time>.mcap)'),
         Node(package=PACKAGE, executable='gain_server_node', name='gain_server',
              output='screen', parameters=[robot, controller]),
+        DeclareLaunchArgument('composed', default_value=COMPOSED_DEFAULT,
+                              choices=['true', 'false'],
+                              description='controller and CAN bridge in one process, the '
+                                          '1 kHz path a direct call (docs/performance.md)'),
         Node(package=PACKAGE, executable='controller_node', name='controller', output='screen',
+             condition=separate,
              # CST: the torque sent after SYNC k acts from SYNC k + 1
              parameters=[robot, controller, {'mode': LaunchConfiguration('mode'),
                                              'transport_delay_periods': 1}]),
         Node(package=PACKAGE, executable='can_bridge_node', name='can_bridge', output='screen',
-             parameters=[bridge]),
+             condition=separate, parameters=[bridge]),
+        # one process, nodes 'controller' and 'can_bridge' (no name remap: it would rename
+        # both); each reads its own section of the files, the dict reaches both (/**)
+        Node(package=PACKAGE, executable='can_composed', output='screen', condition=composed,
+             parameters=[robot, controller, bridge, {'mode': LaunchConfiguration('mode'),
+                                                     'transport_delay_periods': 1}]),
         Node(package=PACKAGE, executable='recorder_node', name='recorder', output='screen',
              condition=IfCondition(LaunchConfiguration('recorder')),
              parameters=[{'file': ParameterValue(LaunchConfiguration('record_file'),

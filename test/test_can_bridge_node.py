@@ -496,6 +496,7 @@ def test_launch_file_starts_controller_gain_server_and_bridge(monkeypatch):
     for module, name in (('launch.actions', 'DeclareLaunchArgument'),
                          ('launch.conditions', 'IfCondition'),
                          ('launch.substitutions', 'LaunchConfiguration'),
+                         ('launch.substitutions', 'PythonExpression'),
                          ('launch_ros.actions', 'Node'),
                          ('launch_ros.parameter_descriptions', 'ParameterValue')):
         setattr(modules[module], name, type(name, (Action,), {}))
@@ -507,15 +508,19 @@ def test_launch_file_starts_controller_gain_server_and_bridge(monkeypatch):
     namespace: dict = {}
     exec(compile(path.read_text(), str(path), 'exec'), namespace)
     actions = namespace['generate_launch_description']()
-    nodes = {a.kwargs['name']: a for a in actions if type(a).__name__ == 'Node'}
-    assert set(nodes) == {'controller', 'gain_server', 'can_bridge', 'recorder'}
+    # the composed process has no name (a remap would rename both of its nodes)
+    nodes = {a.kwargs.get('name', a.kwargs['executable']): a for a in actions
+             if type(a).__name__ == 'Node'}
+    assert set(nodes) == {'controller', 'gain_server', 'can_bridge', 'recorder', 'can_composed'}
+    files = [p for p in nodes['can_composed'].kwargs['parameters'] if isinstance(p, str)]
+    assert files[0].endswith('robot.yaml') and files[1].endswith('controller.yaml')
     assert nodes['can_bridge'].kwargs['executable'] == 'can_bridge_node'
     for name in ('controller', 'gain_server'):
         files = [p for p in nodes[name].kwargs['parameters'] if isinstance(p, str)]
         assert files[0].endswith('robot.yaml') and all(Path(f).is_file() for f in files)
     arguments = {a.args[0]: a.kwargs for a in actions
                  if type(a).__name__ == 'DeclareLaunchArgument'}
-    assert set(arguments) == {'mode', 'bridge_config', 'recorder', 'record_file'}
+    assert set(arguments) == {'mode', 'bridge_config', 'recorder', 'record_file', 'composed'}
     (bridge,) = nodes['can_bridge'].kwargs['parameters']
     assert bridge.args == ('bridge_config',)
     assert Path(arguments['bridge_config']['default_value']) == REPO / 'config' / 'can_bridge.yaml'

@@ -20,7 +20,8 @@ REPO = Path(__file__).resolve().parents[1]
 COLCON = Path(sys.executable).with_name('colcon')
 EXECUTABLES = {'controller_node': 'controller up', 'plant_node': 'plant up',
                'gain_server_node': 'gain server up', 'fj-sim': 'fj-sim up',
-               'can_bridge_node': 'can bridge up', 'fj-can': 'fj-can up'}
+               'can_bridge_node': 'can bridge up', 'fj-can': 'fj-can up',
+               'can_composed': 'can bridge up'}
 IGNORE = shutil.ignore_patterns('.venv', '.git', '.ci', 'build', 'install', 'log', 'results',
                                 'test', 'bench', 'docs', '__pycache__', '*.egg-info')
 
@@ -146,13 +147,14 @@ def test_launch_file_starts_the_three_nodes_with_the_config_files(prefix, monkey
     actions = namespace['generate_launch_description']()
     nodes = [a for a in actions if type(a).__name__ == 'Node']
     arguments = {a.args[0] for a in actions if type(a).__name__ == 'DeclareLaunchArgument'}
-    assert arguments == {'sim_mode', 'mode', 'recorder', 'record_file'}
-    assert {n.kwargs['name'] for n in nodes} == {'controller', 'plant', 'gain_server',
-                                                 'recorder'}
+    assert arguments == {'sim_mode', 'mode', 'recorder', 'record_file', 'composed'}
+    # the composed process has no name (a remap would rename both of its nodes)
+    assert {n.kwargs.get('name', n.kwargs['executable']) for n in nodes} == {
+        'controller', 'plant', 'gain_server', 'recorder', 'sim_composed'}
     for node in nodes:
         assert node.kwargs['package'] == 'fj_control'
         assert (prefix / 'lib' / 'fj_control' / node.kwargs['executable']).is_file()
-        if node.kwargs['name'] == 'recorder':       # only when recorder:=true, no YAML
+        if node.kwargs.get('name') == 'recorder':   # only when recorder:=true, no YAML
             assert 'condition' in node.kwargs
             continue
         files = [p for p in node.kwargs['parameters'] if isinstance(p, str)]

@@ -103,3 +103,16 @@ def test_collect_young_runs_a_pass():
     before = gc.get_stats()[0]['collections']
     realtime.collect_young()
     assert gc.get_stats()[0]['collections'] == before + 1
+
+
+def test_switch_interval_applied_and_bad_values_rejected():
+    log, before = Log(), sys.getswitchinterval()
+    try:
+        out = apply_realtime(RealtimeOptions(switch_interval=0.0005), log)
+        assert out['switch_interval'] == 'applied'
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+    finally:
+        sys.setswitchinterval(before)
+    for bad in (0.0, -1.0, 2.0, 'fast'):
+        with pytest.raises(ValueError, match='switch_interval'):
+            RealtimeOptions(switch_interval=bad)

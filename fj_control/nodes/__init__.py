@@ -261,7 +261,7 @@ def _fail_startup(node_name: str, exc: BaseException, args, debug: bool) -> None
     raise SystemExit(2)
 
 
-def run_node(node_class, args=None, events: bool = False) -> None:
+def run_node(node_class, args=None, events: bool = False, on_ready=None) -> None:
     """The Jazzy ``main()`` idiom for one node, with the signal handling of this module.
 
     ``rclpy.init``; build the node; spin until SIGINT/SIGTERM or shutdown; ``finally``
@@ -275,7 +275,9 @@ def run_node(node_class, args=None, events: bool = False) -> None:
     constructor raising) prints one line naming the node, the parameter file(s) and the
     reason, and exits with status 2; ``--debug`` (removed before rclpy sees the arguments)
     prints the traceback too. An uncaught exception while spinning still runs
-    ``safe_stop`` before it propagates.
+    ``safe_stop`` before it propagates. ``on_ready(node)`` runs after the node is built,
+    before spinning (the real-time options, ``nodes/realtime_params.py``); if it raises,
+    the start fails as a bad parameter does.
     """
     import sys
 
@@ -291,9 +293,14 @@ def run_node(node_class, args=None, events: bool = False) -> None:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - e.g. an unreadable parameter file
         _fail_startup(name, exc, argv, debug)
+    node = None
     try:
         node = node_class()
+        if on_ready is not None:
+            on_ready(node)
     except Exception as exc:  # noqa: BLE001 - a bad parameter: one line, rc 2
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
         _fail_startup(name, exc, argv, debug)
     except BaseException:

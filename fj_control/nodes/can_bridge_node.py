@@ -162,6 +162,9 @@ class CanBridgeNode(Node):
     :class:`ManualClock` in lockstep). Simulated drives must share the clock.
     """
 
+    #: ``callable(stamp_ns, position)`` given every encoder sample published (composed)
+    encoder_sink = None
+
     def __init__(self, *, buses: Mapping[str, can.BusABC] | None = None,
                  clock: Callable[[], float] | None = None,
                  sleep: Callable[[float], None] | None = None, **kwargs):
@@ -434,6 +437,8 @@ class CanBridgeNode(Node):
                                                    position=self._position,
                                                    velocity=self._velocity))
         self._last_publish = steady_seconds(self._steady)
+        if self.encoder_sink is not None:    # composed process (nodes/composed.py)
+            self.encoder_sink(stamp_ns, self._position)
 
     def _supervise(self) -> None:
         if not self.started:
@@ -456,7 +461,13 @@ class CanBridgeNode(Node):
             self.get_logger().warning(f'torque rejected: {reason}', throttle_duration_sec=1.0)
             return
         _, _, effort = joint_state_to_arrays(msg, self._names)
-        stamp = stamp_to_ns(msg.header.stamp)
+        self.apply_torque(stamp_to_ns(msg.header.stamp), effort)
+
+    def apply_torque(self, stamp: int, effort: np.ndarray) -> None:
+        """A torque command (the node's joint order) stamped ``stamp`` [ns]: the torque
+        callback without its message, which the composed process's controller calls
+        directly (``nodes/composed.py``). Same checks: stale/old stamps are counted, not
+        applied; the first one after a bring-up enables the drives."""
         if self.lockstep and (not self.awaiting or stamp != self.tick_ns):
             self.counters['stale_torques'] += 1
             return
@@ -594,7 +605,8 @@ class CanBridgeNode(Node):
 
 
 def main(args=None):
-    run_node(CanBridgeNode, args)
+    from fj_control.nodes.realtime_params import start_realtime
+    run_node(CanBridgeNode, args, events=True, on_ready=start_realtime)
 
 
 if __name__ == '__main__':

@@ -70,6 +70,8 @@ class ControllerNode(Node):
     """Observer + state feedback + input modification for the configured joints."""
 
     NODE_NAME = 'controller'
+    #: ``callable(stamp_ns, torque)`` given every torque published (composed process)
+    torque_sink = None
 
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
@@ -206,6 +208,9 @@ class ControllerNode(Node):
     def _publish_torque(self, stamp, torque) -> None:
         fill_joint_state(self._torque_msg, stamp, effort=torque)
         self._torque_pub.publish(self._torque_msg)
+        if self.torque_sink is not None:     # composed process (nodes/composed.py)
+            self.torque_sink(int(stamp) if isinstance(stamp, (int, np.integer))
+                             else stamp_to_ns(stamp), torque)
 
     # --- callbacks --------------------------------------------------------------------
 
@@ -217,13 +222,19 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
             return
         position, _, _ = joint_state_to_arrays(msg, self._names)
-        out, reason = self.servo.on_encoder(stamp_to_ns(msg.header.stamp), position, self._now(),
+        self.on_encoder_sample(stamp_to_ns(msg.header.stamp), position, msg.header.stamp)
+
+    def on_encoder_sample(self, stamp_ns: int, position, stamp=None) -> None:
+        """One tick for the motor angles ``position`` (the node's joint order) stamped
+        ``stamp_ns``: the encoder callback without its message, which the composed process's
+        bridge or plant calls directly (``nodes/composed.py``)."""
+        out, reason = self.servo.on_encoder(stamp_ns, position, self._now(),
                                             self.get_clock().now().nanoseconds)
         if out is None:
             self.get_logger().warning(f'encoder message dropped: {reason}',
                                       throttle_duration_sec=1.0)
             return
-        self._publish_torque(msg.header.stamp, out.torque)
+        self._publish_torque(stamp_ns if stamp is None else stamp, out.torque)
         if not out.repeated:
             self._state_pub.publish(fill_labelled(self._state_msg, out.state))
         if self._worker.has_results:       # after the torque is out: never delays it
@@ -434,7 +445,8 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    run_node(ControllerNode, args, events=True)
+    from fj_control.nodes.realtime_params import start_realtime
+    run_node(ControllerNode, args, events=True, on_ready=start_realtime)
 
 
 if __name__ == '__main__':

@@ -80,6 +80,8 @@ class PlantNode(Node):
     """Simulated elastic joints (decoupled or the coupled robot), lockstep or real time."""
 
     NODE_NAME = 'plant'
+    #: ``callable(stamp_ns, position)`` given every encoder sample published (composed)
+    encoder_sink = None
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
@@ -233,6 +235,8 @@ class PlantNode(Node):
         self._encoder_pub.publish(fill_joint_state(self._encoder_msg, stamp,
                                                    position=p.measured_motor_angle,
                                                    velocity=p.motor_velocity))
+        if self.encoder_sink is not None:    # composed process (nodes/composed.py)
+            self.encoder_sink(stamp, p.measured_motor_angle)
         self._link_pub.publish(fill_joint_state(self._link_msg, stamp, position=p.link_angle,
                                                 velocity=p.link_velocity))
         self._last_publish = time.monotonic()   # = steady_seconds(self._steady), cheaper
@@ -282,8 +286,13 @@ class PlantNode(Node):
             self.counters['rejected_torques'] += 1
             self.get_logger().warning(f'torque rejected: {reason}', throttle_duration_sec=1.0)
             return
-        stamp = stamp_to_ns(msg.header.stamp)
         _, _, effort = joint_state_to_arrays(msg, self._names)
+        self.apply_torque(stamp_to_ns(msg.header.stamp), effort)
+
+    def apply_torque(self, stamp: int, effort: np.ndarray) -> None:
+        """A torque (the node's joint order) stamped ``stamp`` [ns]: the torque callback
+        without its message, which the composed process's controller calls directly
+        (``nodes/composed.py``)."""
         if self.sim_mode == 'realtime':
             self._torque, self._torque_stamp = effort, stamp
             self._torque_tick, self.timed_out = self.tick, False
@@ -313,7 +322,8 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    run_node(PlantNode, args, events=True)
+    from fj_control.nodes.realtime_params import start_realtime
+    run_node(PlantNode, args, events=True, on_ready=start_realtime)
 
 
 if __name__ == '__main__':

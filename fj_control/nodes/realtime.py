@@ -15,7 +15,10 @@ is logged as a warning naming the cause and leaves the process as it was::
   automatic collection, then call :func:`collect_young` between ticks);
 * ``fifo_priority``: ``sched_setscheduler(SCHED_FIFO, priority)`` (1..99; 0 = off);
 * ``lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)`` (no page faults in the loop);
-* ``cpus``: ``sched_setaffinity`` to these CPUs (empty = off).
+* ``cpus``: ``sched_setaffinity`` to these CPUs (empty = off);
+* ``switch_interval``: ``sys.setswitchinterval`` [s] (None = Python's 5 ms): how long
+  another thread (the preparation worker, a kernel compile) may hold the GIL before the
+  executor thread gets it back.
 
 No rclpy here: ``logger`` is anything with ``info`` and ``warning`` (an rclpy logger or a
 ``logging.Logger``).
@@ -26,6 +29,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -47,8 +51,14 @@ class RealtimeOptions:
     fifo_priority: int = 0
     lock_memory: bool = False
     cpus: tuple[int, ...] = ()
+    switch_interval: float | None = None
 
     def __post_init__(self):
+        if self.switch_interval is not None and not (
+                isinstance(self.switch_interval, (int, float))
+                and 1e-6 <= self.switch_interval <= 1.0):
+            raise ValueError(f'switch_interval must be 1e-6..1 s (None = off), got '
+                             f'{self.switch_interval!r}')
         if not (isinstance(self.fifo_priority, int) and 0 <= self.fifo_priority <= 99):
             raise ValueError(f'fifo_priority must be an integer 0..99 (0 = off), '
                              f'got {self.fifo_priority!r}')
@@ -128,6 +138,9 @@ def apply_realtime(options: RealtimeOptions, logger: Logger) -> dict[str, str]:
     else:
         outcome['gc_threshold0'] = OFF
     attempt('gc_freeze', options.gc_freeze, freeze_gc, 'start-up objects frozen')
+    attempt('switch_interval', options.switch_interval is not None,
+            lambda: sys.setswitchinterval(options.switch_interval),
+            f'sys.setswitchinterval({options.switch_interval})')
     attempt('fifo_priority', options.fifo_priority > 0,
             lambda: set_fifo(options.fifo_priority), f'SCHED_FIFO {options.fifo_priority}')
     attempt('lock_memory', options.lock_memory, lock_memory, 'mlockall current and future')
