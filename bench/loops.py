@@ -43,12 +43,12 @@ def _fifo_allowed() -> bool:
     return True
 
 
-def measure(seconds: float = 20.0, domain: int = 140) -> dict:
+def measure(seconds: float = 20.0, domain: int = 140, fifo: bool = True) -> dict:
     """The floors and the loops, one after the other (the machine is shared: each figure
     is beside its floor from the same few minutes)."""
     t0 = time.monotonic()
     out = {'floor': {}, 'can': {}}
-    fifo = _fifo_allowed()
+    fifo = fifo and _fifo_allowed()
     out['floor']['3p'] = floor.run(3, seconds, domain=domain + 1)
     out['can']['separate'] = can_loop.run(seconds, domain=domain + 2, layout='separate')
     out['floor']['2p'] = floor.run(2, seconds, domain=domain + 3)
@@ -163,8 +163,9 @@ def main(argv=None) -> int:
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--domain', type=int, default=140)
     parser.add_argument('--no-write', action='store_true')
+    parser.add_argument('--no-fifo', action='store_true', help='skip the SCHED_FIFO runs')
     args = parser.parse_args(argv)
-    m = measure(args.seconds, args.domain)
+    m = measure(args.seconds, args.domain, not args.no_fifo)
     text = table(m)
     print(text)
     h = headline(m)

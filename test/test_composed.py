@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import numpy as np
@@ -60,22 +61,56 @@ class Taps:
         controller.torque_sink = sink
 
 
+def can_nodes(context, sync_mode: str, controller_params=(), autostart: bool = False,
+              bridge_params=()):
+    """Controller + bridge over simulated drives on the buses of config/can_bridge.yaml, as
+    ``bringup_can.make_can_nodes`` without the gain server (mode conventional; its schedule
+    build took minutes on a loaded machine)."""
+    from fj_control.can.settings import ManualClock
+    from fj_control.nodes.can_bridge_node import CanBridgeNode
+    from fj_control.nodes.controller_node import ControllerNode
+    joints, channels = bringup_can.bridge_joints(ROBOT)
+    lockstep = sync_mode == 'lockstep'
+    manual = ManualClock()
+    clock, sleep = (manual, manual.sleep) if lockstep else (time.monotonic, time.sleep)
+    period = ROBOT.controller.period
+    buses = {}
+    for channel in dict.fromkeys(channels):
+        index = [i for i, c in enumerate(channels) if c == channel]
+        buses[channel] = bringup_can.SimulatedBus([joints[i] for i in index],
+                                                  [ROBOT.joints[i] for i in index], period,
+                                                  clock)
+    controller = ControllerNode(context=context, start_parameter_services=False,
+                                parameter_overrides=robot_overrides(ROBOT) + [
+        Parameter('mode', value='conventional'), Parameter('use_sim_time', value=lockstep),
+        Parameter('transport_delay_periods', value=1),
+        Parameter('watchdog_periods', value=100_000)] + list(controller_params))
+    relaxed = [] if lockstep else [Parameter('drive_rpdo_timeout', value=0.1),
+                                   Parameter('drive_consumer_time', value=0.2),
+                                   Parameter('producer_heartbeat_period', value=0.02)]
+    bridge = CanBridgeNode(buses={c: b.bus for c, b in buses.items()}, clock=clock,
+                           sleep=sleep, context=context, start_parameter_services=False,
+                           parameter_overrides=bringup_can.bridge_overrides(
+                               joints, channels, period, sync_mode, autostart) + relaxed
+                           + list(bridge_params))
+    return controller, bridge, buses
+
+
 def _can_run(composed: bool):
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    system = bringup_can.make_can_nodes(context, ROBOT, 'lockstep', mode='conventional',
-                                        autostart=False, services=False)
+    controller, bridge, buses = can_nodes(context, 'lockstep')
     try:
-        controller, bridge = system.controller, system.bridge
         assert not controller.servo.submit(sine(N))
         for node in (controller, bridge):
             executor.add_node(node)
         if composed:
             loop = DirectLoop(controller, bridge)
             taps = Taps(controller)
-            spin_composed(__import__('threading').Event(), loop, (controller, bridge),
-                          executor, until=lambda: bridge.tick >= TICKS)
+            assert bridge.start(), bridge.fault    # autostart off here: started by hand
+            spin_composed(threading.Event(), loop, (controller, bridge), executor,
+                          until=lambda: bridge.tick >= TICKS, start=False)
         else:
             taps = Taps(controller)
             deadline = time.monotonic() + 60
@@ -85,11 +120,14 @@ def _can_run(composed: bool):
                 if bridge.tick >= TICKS:
                     break
                 assert time.monotonic() < deadline, 'two-process lockstep hung'
-        link = {c: np.array(b.plant.link) for c, b in system.buses.items()}
+        link = {c: np.array(b.plant.link) for c, b in buses.items()}
         return taps.torque, link, dict(bridge.counters), controller.servo.counters['ticks']
     finally:
         executor.shutdown()
-        system.close()
+        for node in (controller, bridge):
+            node.destroy_node()
+        for bus in buses.values():
+            bus.close()
         rclpy.try_shutdown(context=context)
 
 
@@ -112,9 +150,11 @@ def test_composed_can_gives_the_torques_of_two_nodes_over_dds(can_runs):
         assert m >= TICKS - 2
         np.testing.assert_array_equal(com_link[channel][:m], sep_link[channel][:m])
     assert len(sep_link) == 2
-    # one tick per sample, none repeated or stale (nothing came twice over DDS)
+    # one controller tick per published sample (the last one still queued when the run
+    # stopped), one torque per tick, none stale or repeated (nothing came twice over DDS)
     assert com_counters['stale_torques'] == 0 and com_counters['rejected_torques'] == 0
-    assert ticks == com_counters['ticks'] + 1 or ticks == com_counters['ticks']
+    assert com_counters['torques'] == ticks == com_counters['ticks'] - 1 == TICKS
+    assert sep_counters['torques'] == TICKS
 
 
 def _sim_run(composed: bool, ticks: int = 300):
@@ -130,6 +170,7 @@ def _sim_run(composed: bool, ticks: int = 300):
     controller = ControllerNode(context=context, start_parameter_services=False,
                                 parameter_overrides=base + [
                                     Parameter('mode', value='conventional'),
+                                    Parameter('watchdog_periods', value=100_000),
                                     Parameter('use_sim_time', value=True)])
     try:
         assert not controller.servo.submit(sine(N))
@@ -138,9 +179,9 @@ def _sim_run(composed: bool, ticks: int = 300):
         if composed:
             loop = DirectLoop(controller, plant)
             taps = Taps(controller)
-            loop.source.autostart = True
-            spin_composed(__import__('threading').Event(), loop, (controller, plant), executor,
-                          until=lambda: plant.tick >= ticks)
+            plant.start()                           # autostart off here: started by hand
+            spin_composed(threading.Event(), loop, (controller, plant), executor,
+                          until=lambda: plant.tick >= ticks, start=False)
         else:
             taps = Taps(controller)
             deadline = time.monotonic() + 60
@@ -180,42 +221,43 @@ def test_permutation_maps_by_name_and_rejects_other_joints():
 
 
 SCRIPT = textwrap.dedent('''
-    import json, sys, time
-    import rclpy
+    import json, sys
     from rclpy.parameter import Parameter
-    from fj_control import bringup_can
-    from fj_control.core.params import load_robot
     from fj_control.nodes.composed import run_composed
     sys.path.insert(0, {test_dir!r})
-    from test_composed import sine
+    from test_composed import can_nodes, sine
 
-    robot = load_robot()
     held = {{}}
 
     def build(context):
-        system = bringup_can.make_can_nodes(
-            context, robot, 'timer', mode='conventional', services=False,
-            controller_params=[Parameter('watchdog_periods', value=100000),
-                               Parameter('realtime.gc_freeze', value=True),
+        # a loaded shared machine stalls a 1 kHz Python loop for 100s of ms: deadlines for
+        # a liveness test (the drives' own RPDO deadline not written, 5 s heartbeat
+        # consumer, torque commands fresh for 2 s)
+        controller, bridge, buses = can_nodes(
+            context, 'timer', autostart=True,
+            bridge_params=[Parameter('drive_rpdo_timeout', value=0.0),
+                           Parameter('drive_consumer_time', value=5.0),
+                           Parameter('heartbeat_timeout', value=5.0),
+                           Parameter('command_timeout_periods', value=2000)],
+            controller_params=[Parameter('realtime.gc_freeze', value=True),
                                Parameter('realtime.switch_interval', value=0.0005),
                                Parameter('realtime.gc_collect_period', value=0.05),
                                Parameter('realtime.cpus', value=[4096])])
-        system.gain.destroy_node()
-        assert not system.controller.servo.submit(sine(len(robot.joints), 60.0))
-        held['system'] = system
-        return system.controller, system.bridge
+        assert not controller.servo.submit(sine(len(controller.robot.joints), 120.0))
+        held.update(controller=controller, bridge=bridge, buses=buses)
+        return controller, bridge
 
     run_composed(build, 'can_composed_test', sys.argv)
-    system = held['system']
-    drives = [d for b in system.buses.values() for d in b.drives.drives]
+    buses = held['buses']
+    drives = [d for b in buses.values() for d in b.drives.drives]
     print('RESULT ' + json.dumps({{
-        'counters': system.bridge.counters,
-        'controller_ticks': system.controller.servo.counters['ticks'],
+        'counters': held['bridge'].counters,
+        'controller_ticks': held['controller'].servo.counters['ticks'],
         'statuswords': [d.statusword for d in drives],
         'drive_torques': [float(d.torque) for d in drives],
-        'applied': [float(x) for b in system.buses.values() for x in b.drives.applied_torque],
+        'applied': [float(x) for b in buses.values() for x in b.drives.applied_torque],
     }}), flush=True)
-    for b in system.buses.values():
+    for b in buses.values():
         b.close()
 ''')
 
@@ -258,10 +300,11 @@ def test_composed_process_answers_in_the_cycle_and_stops_safely_on_sigint():
     result = json.loads(next(line for line in out.splitlines()
                              if line.startswith('RESULT '))[7:])
     c = result['counters']
-    # every published sample answered directly, in its own cycle: no old, stale or
-    # rejected torque, one tick per published sample (torques = controller ticks)
+    # every published sample answered directly: no old, stale or rejected torque; the
+    # bridge took one torque per controller tick plus safe_stop's three zero torques
     assert c['old_torques'] == c['stale_torques'] == c['rejected_torques'] == 0
-    assert c['torques'] == result['controller_ticks'] > 300
+    assert result['controller_ticks'] > 300
+    assert c['torques'] == result['controller_ticks'] + 3
     # exit: the last three published torques are zero (safe_stop), the drives hold
     # quick stop (or are disabled) with zero torque on the wire
     assert all(np.all(t == 0.0) for t in torques[-3:])

@@ -34,6 +34,7 @@ import threading
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from fj_msgs_py import topics
 
@@ -76,6 +77,18 @@ class DirectLoop:
         self.ticks = 0          # samples handed to the controller
         _drop_subscription(controller, topics.MOTOR_ENCODERS)
         _drop_subscription(source, topics.TORQUE_COMMAND)
+        # lockstep: the source publishes /clock = the sample's stamp just before the sample.
+        # Over DDS the controller's clock would lag the direct samples by a growing number
+        # of ticks (then its future-stamp check drops them), so its time source is fed the
+        # same stamp directly and its /clock subscription removed (rclpy's TimeSource).
+        self._time_source = None
+        lockstep = getattr(source, 'lockstep', getattr(source, 'sim_mode', '') == 'lockstep')
+        time_source = getattr(controller, '_time_source', None)
+        if lockstep and time_source is not None and time_source.ros_time_is_active:
+            if time_source._clock_sub is not None:
+                controller.destroy_subscription(time_source._clock_sub)
+                time_source._clock_sub = None
+            self._time_source, self._clock_msg = time_source, ClockMsg()
         source.encoder_sink = self._on_sample
         controller.torque_sink = self._on_torque
 
@@ -95,6 +108,10 @@ class DirectLoop:
     def _tick(self, stamp_ns: int, position: np.ndarray) -> None:
         self._busy = True
         try:
+            if self._time_source is not None:
+                c = self._clock_msg.clock
+                c.sec, c.nanosec = divmod(stamp_ns, 1_000_000_000)
+                self._time_source.clock_callback(self._clock_msg)
             self.ticks += 1
             self.controller.on_encoder_sample(stamp_ns, position)
         finally:
