@@ -81,8 +81,13 @@ def _timed_bridge(context, robot, capacity: int):
             super().apply_torque(stamp, effort)
 
     TimedBridge.tick_of = np.zeros(capacity, dtype=np.int64)
-    relaxed = [Parameter('drive_rpdo_timeout', value=0.1),
-               Parameter('drive_consumer_time', value=0.2),
+    # the timing is measured here, not the fail-safe: on a loaded shared VM stalls of
+    # 100s of ms tripped the drives (RPDO deadline 0.1 s, heartbeat 0.2 s) and the command
+    # watchdog (10 periods), and a tripped bridge publishes nothing (0 periods measured)
+    relaxed = [Parameter('drive_rpdo_timeout', value=0.0),
+               Parameter('drive_consumer_time', value=5.0),
+               Parameter('heartbeat_timeout', value=5.0),
+               Parameter('command_timeout_periods', value=1000),
                Parameter('producer_heartbeat_period', value=0.02)]
     return TimedBridge(buses={c: b.bus for c, b in buses.items()}, clock=time.monotonic,
                        sleep=time.sleep, context=context,

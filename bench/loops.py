@@ -96,6 +96,10 @@ def headline(m: dict) -> dict:
                         f'{name}_p99_ms': f['p99_ms'], f'{name}_periods': f['periods']})
     for name, r in m['can'].items():
         prefix = 'can_loop' if name == 'separate' else f'can_loop_{name.replace("separate_", "")}'
+        if not r['periods']:       # the bridge never went operational: nothing measured
+            out[f'{prefix}_periods'] = 0
+            out[f'{prefix}_not_measured'] = str(r['counters'])
+            continue
         fl = floor_of(m, name)
         late_ok, p99_ok = verdict(r, fl)
         out.update({
@@ -143,6 +147,10 @@ def table(m: dict) -> str:
                      f'{f["late"]} / {f["p99_ms"]:.3f}', '-', '-', '-'))
     for name, r in m['can'].items():
         fl = floor_of(m, name)
+        if not r['periods']:
+            rows.append((LABELS[name], 'not measured: the bridge never went operational',
+                         '-', '-', '-', '-', str(r['counters'])))
+            continue
         late_ok, p99_ok = verdict(r, fl)
         lat, tl = r['latency_ms'], r['tick_lateness']
         cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
