@@ -35,7 +35,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'fj_control'
 #: composed:= default, chosen by measurement (docs/performance.md)
-COMPOSED_DEFAULT = 'false'
+COMPOSED_DEFAULT = 'true'
 
 
 def generate_launch_description():

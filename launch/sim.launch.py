@@ -22,7 +22,7 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 PACKAGE = 'fj_control'
-#: composed:= default, chosen by measurement (docs/performance.md)
+#: composed:= default: false until measured (bench.loops measures the CAN layout only)
 COMPOSED_DEFAULT = 'false'
 
 
