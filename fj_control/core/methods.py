@@ -2,7 +2,9 @@
 
 ``modification`` 0/1 selects ``th_mr = r th_d`` or the modified ``th_f``; ``feedforward`` 1
 selects robust_ff's tracking form and design (``ControllerParams.tracking``); ``gain`` says
-where the robust gain k comes from: none (0), the exact LMI at the pose, or a schedule.
+where the robust gain k comes from: none (0), the exact LMI at the pose, or a schedule;
+``adaptive`` runs the joint under :class:`~fj_control.core.inertia_estimator.AdaptiveInertia`
+(the online load-inertia estimate steers feedforward, observer, gains and k).
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ class MethodSetup:
     feedforward: float        # 1: robust_ff's tracking form and design (ControllerParams.tracking)
     gain: str                 # 'none', 'exact', 'scheduled', 'scheduled_ff'
     design: tuple[tuple[str, float], ...] = ()   # ControllerParams fields this method replaces
+    adaptive: bool = False    # online inertia estimate (robust_ff form only)
 
     @property
     def slope_field(self) -> str:
@@ -46,6 +49,7 @@ SETUPS = {
     'robust_aggressive': MethodSetup(1.0, 0.0, 'exact', AGGRESSIVE_TUNING),
     'robust_scheduled': MethodSetup(1.0, 0.0, 'scheduled'),
     'robust_ff': MethodSetup(1.0, 1.0, 'scheduled_ff'),
+    'robust_ff_adaptive': MethodSetup(1.0, 1.0, 'scheduled_ff', adaptive=True),
     # peers in front of / instead of the conventional loop (fj_control/core/peers.py)
     'shaper_zv': MethodSetup(0.0, 0.0, 'none'),
     'shaper_zvd': MethodSetup(0.0, 0.0, 'none'),
