@@ -33,8 +33,12 @@ standard deviation), per tick when excited::
 * **excitation gate**: no update while ``|g_a| < a_min`` or ``|a_d| < a_min`` (at rest, in a
   cruise, or on a non-finite input): ``theta`` and ``P`` are kept, so zero excitation
   leaves the estimate where it was (and never divides by zero);
-* **projection**: ``J`` onto the joint's ``inertia_range`` (times its nominal inertia),
-  ``F`` onto ``[0, F_max]``;
+* **projection**: the estimate handed out is ``J`` projected onto the joint's
+  ``inertia_range`` (times its nominal inertia) and ``F`` onto ``[0, F_max]``; the recursion
+  itself runs on the unprojected least-squares estimate (clipping inside the recursion,
+  with the two regressors nearly collinear in a constant acceleration, lets the clipped
+  direction's error flow into ``F``: ``F`` ran to ``F_max`` at the 0.2 pose, whose true
+  inertia sits on the range's edge);
 * **bounded rate**: the inertia the controller uses, ``J_u``, moves towards ``J^`` by at most
   ``rate J_u T`` per tick; the design is switched when ``J_u`` has moved by ``quantum``
   relative to the design in use.
@@ -118,13 +122,13 @@ class InertiaRLS:
 
     @property
     def inertia(self) -> np.ndarray:
-        """The estimate ``J^`` (N,) [kg m^2]."""
-        return self.theta[:, 0]
+        """The estimate ``J^`` (N,) [kg m^2], projected onto the bounds."""
+        return np.clip(self.theta[:, 0], self.bounds[:, 0], self.bounds[:, 1])
 
     @property
     def friction(self) -> np.ndarray:
-        """The estimate ``F^`` (N,) [N m motor side]."""
-        return self.theta[:, 1]
+        """The estimate ``F^`` (N,) [N m motor side], projected onto ``[0, F_max]``."""
+        return np.clip(self.theta[:, 1], 0.0, self.params.max_friction)
 
     def update(self, y: np.ndarray, phi: np.ndarray, excited: np.ndarray) -> np.ndarray:
         """One RLS step for the joints where ``excited`` (and ``y``, ``phi`` finite); returns J^."""
@@ -138,8 +142,6 @@ class InertiaRLS:
         pf = np.einsum('nij,nj->ni', p, f)
         gain = pf / (lam + np.einsum('ni,ni->n', f, pf))[:, None]
         th = th + gain * (y[ok] - np.einsum('ni,ni->n', f, th))[:, None]
-        th[:, 0] = np.clip(th[:, 0], self.bounds[ok, 0], self.bounds[ok, 1])
-        th[:, 1] = np.clip(th[:, 1], 0.0, self.params.max_friction)
         p = (p - gain[:, :, None] * pf[:, None, :]) / lam
         p = 0.5 * (p + np.swapaxes(p, 1, 2))
         limit = np.trace(self.p0[ok], axis1=1, axis2=2)
