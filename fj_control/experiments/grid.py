@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core import peers
 from ..core.closed_loop import closed_loop_matrix, damping_ratios
+from ..core.inertia_estimator import wrap_adaptive
 from ..core.joint_controller import JointController, design_joint
 from ..core.methods import SETUPS, MethodSetup  # noqa: F401  (re-exported for callers)
 from ..core.metrics import step_metrics
@@ -105,7 +106,11 @@ def build_controller(cases, joint, controller, gains: GainBook,
         mods.append(setup.modification)
         ffs.append(setup.feedforward)
         ks.append(gains.gain(setup.gain, case.inertia_ratio, design))
-    return JointController(designs, mods, ks, ffs, transport_delay=transport_delay)
+    ctrl = JointController(designs, mods, ks, ffs, transport_delay=transport_delay)
+    # robust_ff_adaptive: the online inertia estimate steers those cases' designs
+    active = [SETUPS[case.method].adaptive for case in cases]
+    return wrap_adaptive(ctrl, active, [joint] * len(cases), controller.tracking(),
+                         lambda j, ratio: float(gains.ff_schedule.gain(ratio)))
 
 
 def true_joint(joint: JointParams, case: Case) -> JointParams:
