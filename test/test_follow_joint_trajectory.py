@@ -18,7 +18,8 @@ from fj_control.core import goal_tracking as gt
 from fj_control.nodes.follow_joint_trajectory import jerk_limited_stop
 from fj_msgs_py.convert import msg_to_controller_state, points_to_trajectory_msg
 from fj_plant_sim.joint_plant import JointPlant
-from test_nodes import MS, NAMES, TWO, Drive, Probe, controller, move, ros  # noqa: F401
+from test_nodes import (MS, NAMES, TWO, Drive, Probe, close, controller, move,  # noqa: F401
+                        ros)
 
 SUCCEEDED, CANCELED, ABORTED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED,
                                 GoalStatus.STATUS_ABORTED)
@@ -227,6 +228,7 @@ def test_a_goal_not_reached_in_goal_time_aborts_with_goal_tolerance_violated(ros
     assert response.result.error_code == FollowJointTrajectory.Result.GOAL_TOLERANCE_VIOLATED
     end_tick = round((rig.stamp - MS - start) / MS)
     assert end_tick in (251, 252), end_tick      # first tick with t - t_end > 50 ms
+    assert rig.ctrl.follow_joint_trajectory.counters['aborted_goal_tolerance_violated'] == 1
 
 
 # ------------------------------------------------------------------------ cancel ---
@@ -374,3 +376,156 @@ def test_a_controller_fault_aborts_the_goal_and_the_torque_is_zero(ros):
     assert response.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED
     assert 'controller fault: encoder of joint axis1 jumped' in response.result.error_string
     assert np.all(np.asarray(rig.probe.torques[-1].effort) == 0.0)
+
+
+# ------------------------------------------------ cancel while in preparation ---
+
+def _held_second_goal_run(ros, hold: bool):
+    """Goal A (0.6 s) runs; with ``hold``, after 50 ticks goal B is sent, its preparation
+    is held in the worker (a hook waits on an event), B is canceled and 100 ticks pass
+    before the worker is released. Without ``hold`` the same ticks, no B. Returns the
+    torques, the states, A's response, B's response and the probe's torque count over
+    the held ticks."""
+    import threading
+    from fj_control.core.preparation import TRAJECTORY
+    rig = Rig(ros)
+    first = rig.send(goal(move(goal=(0.2, -0.2), duration=0.6)))
+    rig.settle()
+    for _ in range(50):
+        rig.tick()
+    second, answers = None, None
+    server = rig.ctrl.follow_joint_trajectory
+    if hold:
+        entered, release = threading.Event(), threading.Event()
+        prepare = server._worker._prepare[TRAJECTORY]
+
+        def held(job):
+            entered.set()
+            release.wait(60.0)
+            return prepare(job)
+        server._worker._prepare[TRAJECTORY] = held
+        first_handle = rig.handle
+        second = rig.send(goal(move(goal=(-0.1, 0.1), duration=0.3)))
+        ros.spin_until(entered.is_set, 'the worker to take goal B')
+        cancel = rig.handle.cancel_goal_async()
+        ros.spin_until(cancel.done, 'the cancel response')
+        assert len(cancel.result().goals_canceling) == 1
+        rig.handle = first_handle
+    before = len(rig.probe.torques)
+    for _ in range(100):
+        rig.tick()
+        assert second is None or not second.done()          # still in preparation
+    answers = len(rig.probe.torques) - before
+    if hold:
+        release.set()
+        rig.settle()
+        second = rig.wait(second)
+    response, _ = rig.run(first)
+    torques, states = np.array(rig.torques), np.array(rig.states)
+    for node in list(ros.executor.get_nodes()):
+        ros.executor.remove_node(node)
+    return torques, states, response, second, answers, dict(server.counters)
+
+
+def test_a_goal_canceled_in_preparation_ends_canceled_and_the_motion_runs_on(ros):
+    torques_alone, states_alone, _, _, _, _ = _held_second_goal_run(ros, hold=False)
+    torques, states, response, second, answers, counters = _held_second_goal_run(
+        ros, hold=True)
+    assert second.status == CANCELED
+    assert second.result.error_code == FollowJointTrajectory.Result.SUCCESSFUL
+    assert answers == 100                     # one torque per tick while it was held
+    assert np.all(np.isfinite(torques)) and np.abs(torques).max() > 0.1
+    assert response.status == SUCCEEDED       # goal A ran on, as if B had never come
+    assert len(torques) == len(torques_alone) > 600
+    assert np.array_equal(torques, torques_alone)                 # bit for bit
+    assert np.array_equal(states, states_alone)
+    assert np.allclose(states[-1, :, 0], [0.2, -0.2], atol=1e-12)
+    assert counters['goals_received'] == 2 and counters['goals_accepted'] == 1
+    assert counters['canceled'] == 1 and counters['succeeded'] == 1
+
+
+# ------------------------------------------------------- counters on /diagnostics ---
+
+def _diagnostic_values(rig):
+    count = len(rig.probe.diagnostics)
+    rig.ctrl.publish_diagnostics()
+    rig.ros.spin_until(lambda: len(rig.probe.diagnostics) > count, 'the diagnostics')
+    (status,) = [s for s in rig.probe.diagnostics[-1].status
+                 if s.name == 'fj_control: controller']
+    return {kv.key: kv.value for kv in status.values if kv.key.startswith('action_')}
+
+
+def test_every_goal_end_is_counted_on_diagnostics(ros):
+    rig = Rig(ros)
+    r = FollowJointTrajectory.Result
+    assert set(_diagnostic_values(rig).values()) == {'0'}
+    for _ in range(400):            # now = 0.41 s: a goal stamped 1 ms and 0.2 s long is old
+        rig.tick()
+    bad = _bad_goals()
+    for label in ('unknown joint', 'no points', 'old header'):
+        assert rig.wait(rig.send(bad[label][0])).result.error_code == bad[label][1]
+    response, _ = rig.run(rig.send(goal(move(goal=(0.02, -0.02), duration=0.2))))
+    assert response.status == SUCCEEDED
+    first = rig.send(goal(move(goal=(0.1, -0.1), duration=0.6)))
+    rig.settle()
+    for _ in range(20):
+        rig.tick()
+    second = rig.send(goal(move(goal=(0.05, -0.05), duration=0.6)))
+    rig.settle()
+    assert rig.wait(first).status == ABORTED                      # preempted
+    for _ in range(20):
+        rig.tick()
+    cancel = rig.handle.cancel_goal_async()
+    ros.spin_until(cancel.done, 'the cancel response')
+    assert rig.run(second)[0].status == CANCELED
+    tight = goal(move(goal=(0.0, 0.0), duration=0.3), path=[('axis1', 1e-9, 0.0)])
+    response, _ = rig.run(rig.send(tight))
+    assert response.result.error_code == r.PATH_TOLERANCE_VIOLATED
+    values = _diagnostic_values(rig)
+    expected = {'goals_received': 7, 'goals_accepted': 4,
+                'goals_rejected_invalid_goal': 1, 'goals_rejected_invalid_joints': 1,
+                'goals_rejected_old_header_timestamp': 1, 'succeeded': 1, 'canceled': 1,
+                'preempted': 1, 'aborted_path_tolerance_violated': 1,
+                'aborted_goal_tolerance_violated': 0, 'aborted_invalid_goal': 0,
+                'aborted_internal_error': 0}
+    assert values == {f'action_{k}': str(v) for k, v in expected.items()}
+    ends = sum(v for k, v in expected.items() if k not in ('goals_received', 'goals_accepted'))
+    assert ends == expected['goals_received']                     # each goal ends once
+
+
+# ------------------------------------------------------------------ teardown ---
+
+def test_teardown_leaves_no_action_server_in_the_graph(ros):
+    """A torn-down rig's participant is gone: an observer in another context sees the
+    action's status publisher go away (with the garbage collector off, so nothing but the
+    teardown can remove it). A leftover server from an earlier test made the action
+    client's ``server_is_ready`` flip while its endpoints were discovered (issue 14)."""
+    import gc
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from test_nodes import robot_overrides
+    from fj_control.nodes.controller_node import ControllerNode
+    observer = ros.add(rclpy.node.Node, [], node_name='observer')
+    status = '/controller/follow_joint_trajectory/_action/status'
+    gc.disable()
+    try:
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        executor = SingleThreadedExecutor(context=context)
+        ctrl = ControllerNode(context=context, parameter_overrides=robot_overrides(TWO) + [
+            rclpy.parameter.Parameter('mode', value='conventional')])
+        client_node = rclpy.node.Node('fjt_client', context=context)
+        client = ActionClient(client_node, FollowJointTrajectory,
+                              '/controller/follow_joint_trajectory')
+        for node in (ctrl, client_node):
+            executor.add_node(node)
+        ros.spin_until(client.server_is_ready, 'the action server')
+        ros.spin_until(lambda: len(observer.get_publishers_info_by_topic(status)) == 1,
+                       'the observer to see the server')
+        close(executor, [ctrl, client_node], context)
+        ros.spin_until(lambda: not observer.get_publishers_info_by_topic(status),
+                       'the server to leave the graph')
+        names = [n for n, _ in observer.get_node_names_and_namespaces()]
+        assert 'controller' not in names and 'fjt_client' not in names
+    finally:
+        gc.enable()

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -85,9 +86,22 @@ def ros():
         spin_until(future.done, 'the service response')
         return future.result()
 
-    yield SimpleNamespace(add=add, spin_until=spin_until, call=call, executor=executor)
+    yield SimpleNamespace(add=add, spin_until=spin_until, call=call, executor=executor,
+                          context=context)
+    close(executor, nodes, context)
+
+
+def close(executor, nodes, context):
+    """The fixture's teardown. ``Node.destroy_node`` destroys no waitable: an action client
+    (or server) left alive keeps its node's handle, and so the context's DDS participant with
+    the node's endpoints, alive into the next tests (until the garbage collector finds it),
+    where a leftover ``/controller/follow_joint_trajectory`` disturbs the action client's
+    server discovery. So action clients are destroyed here; the controller node destroys
+    its action server itself."""
     executor.shutdown()
     for node in nodes:
+        for waitable in [w for w in node.waitables if isinstance(w, ActionClient)]:
+            waitable.destroy()
         node.destroy_node()
     rclpy.try_shutdown(context=context)
 

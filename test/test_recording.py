@@ -182,12 +182,14 @@ def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
     assert len(found[topics.CLOCK]) >= len(encoders) - 1
     assert len(found[topics.ROBUST_GAINS]) == 1 and len(found[topics.DIAGNOSTICS]) >= 1
     assert all(len(m.effort) == 6 for m in found[topics.TORQUE_COMMAND])
-    # every curve of the PlotJuggler layout is a series of this recording (the JTC-state
-    # curves once the controller publishes ~/controller_state)
+    # every curve of the PlotJuggler layout is a series of this recording, the JTC-state
+    # curves (the controller's ~/controller_state, found in the graph) included
     import xml.etree.ElementTree as ET
     layout = Path(__file__).resolve().parents[1] / 'docs' / 'plotjuggler_layout.xml'
     curves = {c.get('name') for c in ET.parse(layout).iter('curve')}
     series = set().union(*(plotjuggler_names(t, m[-1]) for t, m in found.items()))
-    later = {c for c in curves if c.startswith('/controller/controller_state/')}
-    assert len(curves) == 42 and len(later) == 6          # 42 distinct series
-    assert curves - later <= series, sorted(curves - later - series)
+    jtc = {c for c in curves if c.startswith('/controller/controller_state/')}
+    assert len(curves) == 42 and len(jtc) == 6          # 42 distinct series
+    assert curves <= series, sorted(curves - series)
+    state = found['/controller/controller_state'][-1]
+    assert list(state.joint_names) == list(found[topics.TORQUE_COMMAND][-1].name)

@@ -16,12 +16,14 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 from fj_control.core.params import RobotConfig  # noqa: E402
 
 from .experiment import Run, Settings  # noqa: E402
-from .runner import LOCKSTEP_WATCHDOG_S, IdentifierNode, spin_until  # noqa: E402
+from .runner import (LOCKSTEP_WATCHDOG_S, IdentifierNode, add_recorder,  # noqa: E402
+                     drain_recorder, recorder_ready, spin_until)
 
 
 def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
-            timeout: float = 900.0) -> Run:
-    """The run through the CAN bridge over simulated drives of ``true_robot``."""
+            timeout: float = 900.0, record=None) -> Run:
+    """The run through the CAN bridge over simulated drives of ``true_robot``; ``record``
+    as in ``runner.run_sim``."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -50,13 +52,18 @@ def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
         ident = IdentifierNode(config, settings, context=context,
                                watchdog_s=LOCKSTEP_WATCHDOG_S, start_parameter_services=False)
         nodes.append(ident)
+        recorder = add_recorder(record, context, sim_time=True)
+        if recorder is not None:
+            nodes.append(recorder)
         for node in nodes:
             executor.add_node(node)
-        spin_until(executor, lambda: bridge._encoder_pub.get_subscription_count() > 0, 30.0,
-                   'the identifier to subscribe to the encoders')
+        spin_until(executor, lambda: bridge._encoder_pub.get_subscription_count() > 0
+                   and recorder_ready(recorder), 30.0,
+                   'the identifier (and the recorder) to subscribe')
         if not bridge.start():
             raise RuntimeError(f'CAN bring-up failed: {bridge.fault}')
         spin_until(executor, lambda: ident.run.done, timeout, 'the identification run over CAN')
+        drain_recorder(executor, recorder, ident)
         if not bridge.operational:
             raise RuntimeError(f'CAN bridge faulted: {bridge.fault}')
         return ident.run

@@ -11,6 +11,10 @@ plant and, after the fit, to the comparison table. Outputs in DIR: ``identified.
 (only when the fit is good enough), ``identification.csv``, ``bode_<joint>.png``,
 ``run_<joint>[_<pose>].npz``; ``sim --compare`` adds the sec. 4.1 step table
 (``step_comparison.csv``).
+
+``--record FILE.mcap`` (sim through the nodes, ros, can) records the run's ``/fj/*``
+topics, ``/diagnostics`` and ``/clock`` (fj_control.recording); with ``--poses`` one
+file per pose, ``FILE_pose<k>.mcap``.
 """
 from __future__ import annotations
 
@@ -52,6 +56,9 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument('--max-excursion', type=float, default=0.1, help='[rad] link')
         s.add_argument('--weights', default='covariance', choices=('covariance', 'coherence'),
                        help='fit weights: 1/sigma from the period scatter, or from coherence')
+        s.add_argument('--record', type=Path, default=None, metavar='FILE.mcap',
+                       help='record /fj/*, /diagnostics and /clock of the run to this MCAP '
+                            'file (another name: a rosbag2 folder)')
         if name in ('sim', 'can'):
             s.add_argument('--true-params', type=Path, required=True)
         if name == 'sim':
@@ -87,15 +94,26 @@ def report(ident: analysis.Identification, config_joint, out: Path, truth: dict 
         print(f'{ident.joint}: NOT accepted - ' + '; '.join(ident.refusals))
 
 
+def record_paths(record: Path | None, runs: int) -> list:
+    """Where each of ``runs`` runs is recorded: ``record`` itself for one run, else
+    ``<stem>_pose<k><suffix>``; Nones without ``record``."""
+    if record is None:
+        return [None] * runs
+    if runs == 1:
+        return [record]
+    return [record.with_name(f'{record.stem}_pose{k}{record.suffix}') for k in range(runs)]
+
+
 def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings: Settings,
-            pose=None):
-    """One run (through the nodes, or direct) -> the run's record."""
+            pose=None, record: Path | None = None):
+    """One run (through the nodes, or direct) -> the run's record; ``record``: an MCAP
+    file of the run's topics (fj_control.recording)."""
     if args.command == 'ros':
         from .runner import run_ros
-        return run_ros(config, settings, offset=None)
+        return run_ros(config, settings, offset=None, record=record)
     if args.command == 'can':
         from .can_runner import run_can
-        return run_can(true_robot, config, settings)
+        return run_can(true_robot, config, settings, record=record)
     offset = None
     if args.plant == 'coupled':
         from .pose import hold_offset
@@ -104,7 +122,7 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
         from .offline import run_offline_robot
         return run_offline_robot(true_robot, config, settings, args.plant, pose, offset)
     from .runner import run_sim
-    return run_sim(true_robot, config, settings, args.plant, pose, offset)
+    return run_sim(true_robot, config, settings, args.plant, pose, offset, record=record)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,7 +137,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f'fj-identify: {exc}', file=sys.stderr)
         return 2
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
     config_joint = config.joints[config.names.index(args.joint)]
     truth = None
     if true_robot is not None:
@@ -128,8 +145,19 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, 'poses', None):
         poses = [_floats(line.strip()) for line in args.poses.read_text().splitlines()
                  if line.strip() and not line.startswith('#')]
+    recordings = record_paths(args.record, len(poses))
+    if args.record is not None and getattr(args, 'direct', False):
+        print('fj-identify: --record records the ROS topics; --direct has none',
+              file=sys.stderr)
+        return 2
+    for path in recordings:
+        if path is not None and path.exists():
+            print(f'fj-identify: {path} exists already; not overwriting a recording',
+                  file=sys.stderr)
+            return 2
+    out.mkdir(parents=True, exist_ok=True)
     rows, accepted, idents = [], {}, []
-    for pose in poses:
+    for pose, recording in zip(poses, recordings):
         label = '' if pose is None else 'q=' + ','.join(f'{q:g}' for q in pose)
         run_config, run_joint = config, config_joint
         if getattr(args, 'plant', '') == 'coupled':
@@ -137,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             run_config = config_at_pose(config, pose)
             run_joint = run_config.joints[config.names.index(args.joint)]
         try:
-            run = run_one(args, run_config, true_robot, settings, pose)
+            run = run_one(args, run_config, true_robot, settings, pose, recording)
         except RefusedError as exc:
             print(f'fj-identify: refused: {exc}', file=sys.stderr)
             return 3

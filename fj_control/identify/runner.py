@@ -103,10 +103,46 @@ def spin_until(executor, done, timeout: float, what: str) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+def add_recorder(record, context, sim_time: bool):
+    """A ``fj_control.recording.RecorderNode`` writing ``record`` (``/fj/*``,
+    ``/diagnostics``, ``/clock``), stamped in sim time where the run is lockstep; None
+    without ``record``."""
+    if record is None:
+        return None
+    from rclpy.parameter import Parameter
+
+    from fj_control.recording import RecorderNode
+    return RecorderNode(file=record, context=context, start_parameter_services=False,
+                        parameter_overrides=[Parameter('use_sim_time', value=sim_time)])
+
+
+#: Topics whose recorder subscription must have matched before a recorded run starts.
+RECORDED_FROM_THE_START = (topics.MOTOR_ENCODERS, topics.TORQUE_COMMAND)
+
+
+def recorder_ready(recorder, wanted=RECORDED_FROM_THE_START) -> bool:
+    """No recorder, or each of its ``wanted`` subscriptions matched to a publisher."""
+    return recorder is None or all(recorder.recorded[t].get_publisher_count() > 0
+                                   for t in wanted)
+
+
+def drain_recorder(executor, recorder, ident, timeout: float = 10.0) -> None:
+    """Spin until ``recorder`` holds every torque ``ident`` has published (at most
+    ``timeout`` s): the last answers are still in flight when the run is done."""
+    if recorder is None:
+        return
+    sent = ident.counters['encoders'] - ident.counters['rejected']
+    deadline = time.monotonic() + timeout
+    while recorder.recording.counts.get(topics.TORQUE_COMMAND, 0) < sent and \
+            time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
             plant_model: str = 'decoupled', pose: Sequence[float] | None = None,
-            offset=None, timeout: float = 600.0) -> Run:
-    """The run against the plant node (lockstep) with ``true_robot``'s parameters."""
+            offset=None, timeout: float = 600.0, record=None) -> Run:
+    """The run against the plant node (lockstep) with ``true_robot``'s parameters;
+    ``record``: an MCAP file (or rosbag2 folder) of the run (``add_recorder``)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -129,12 +165,16 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
         ident = IdentifierNode(config, settings, offset=offset, context=context,
                                watchdog_s=LOCKSTEP_WATCHDOG_S, start_parameter_services=False)
         nodes.append(ident)
+        recorder = add_recorder(record, context, sim_time=True)
+        if recorder is not None:
+            nodes.append(recorder)
         for node in nodes:
             executor.add_node(node)
-        spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
-                   'the identifier to subscribe to the encoders')
+        spin_until(executor, lambda: plant.encoders_subscribed and recorder_ready(recorder),
+                   30.0, 'the identifier (and the recorder) to subscribe')
         plant.start()
         spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
+        drain_recorder(executor, recorder, ident)
         return ident.run
     finally:
         executor.shutdown()
@@ -144,17 +184,21 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
 
 
 def run_ros(config: RobotConfig, settings: Settings, offset=None,
-            timeout: float = 600.0) -> Run:
-    """The run against nodes already up (plant node in real time, CAN bridge, drives)."""
+            timeout: float = 600.0, record=None) -> Run:
+    """The run against nodes already up (plant node in real time, CAN bridge, drives);
+    ``record`` as in ``run_sim`` (system time stamps)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = EventsExecutor(context=context)
-    ident = None
+    ident = recorder = None
     try:
         ident = IdentifierNode(config, settings, offset=offset, context=context)
         executor.add_node(ident)
+        recorder = add_recorder(record, context, sim_time=False)
+        if recorder is not None:
+            executor.add_node(recorder)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:   # discovery
             executor.spin_once(timeout_sec=0.05)
@@ -162,9 +206,11 @@ def run_ros(config: RobotConfig, settings: Settings, offset=None,
             raise RuntimeError(f'{ident.other_torque_publishers} other publisher(s) on '
                                f'{topics.TORQUE_COMMAND}: stop the controller first')
         spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
+        drain_recorder(executor, recorder, ident)
         return ident.run
     finally:
         executor.shutdown()
-        if ident is not None:
-            ident.destroy_node()
+        for node in (ident, recorder):
+            if node is not None:
+                node.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -182,6 +182,8 @@ class ControllerNode(Node):
         # --- FollowJointTrajectory (issue 14): nodes/follow_joint_trajectory.py ---
         from fj_control.nodes.follow_joint_trajectory import FollowJointTrajectoryServer
         self.follow_joint_trajectory = FollowJointTrajectoryServer(self, feasibility)
+        from fj_control.nodes.jtc_state import JtcStatePublisher    # ~/controller_state
+        self.jtc_state = JtcStatePublisher(self, names)
         # ------------------------------------------------------------------------------
         self.get_logger().info(
             f'controller up: {n} joints, mode {mode}, period {self.servo.period * 1e3:g} ms, '
@@ -226,6 +228,7 @@ class ControllerNode(Node):
         self._publish_torque(msg.header.stamp, out.torque)
         if not out.repeated:
             self._state_pub.publish(fill_labelled(self._state_msg, out.state))
+            self.jtc_state.on_tick(out)            # ~/controller_state (nodes/jtc_state.py)
         if self._worker.has_results:       # after the torque is out: never delays it
             self._take_prepared()
         # --- FollowJointTrajectory (issue 14): nodes/follow_joint_trajectory.py ---
@@ -358,7 +361,7 @@ class ControllerNode(Node):
 
     def destroy_node(self):
         self._worker.stop()
-        self.follow_joint_trajectory.stop()       # FollowJointTrajectory (issue 14)
+        self.follow_joint_trajectory.destroy()    # FollowJointTrajectory (issue 14)
         return super().destroy_node()
 
     @staticmethod
@@ -427,7 +430,8 @@ class ControllerNode(Node):
                   'last_rejection': self.last_rejection, **s.counters,
                   'trajectories_overwritten': s.reference.replaced,
                   'splines_rebased': s.reference.rebased, **self.counters,
-                  **self._worker.counters}
+                  **self._worker.counters,
+                  **{f'action_{k}': v for k, v in self.follow_joint_trajectory.counters.items()}}
         status = make_diagnostic(DIAGNOSTIC_NAME, level, message, values,
                                  hardware_id=self.get_fully_qualified_name())
         self._diag_pub.publish(make_diagnostic_array(self.get_clock().now().to_msg(), [status]))

@@ -58,6 +58,12 @@ ACTION_NAME = '~/follow_joint_trajectory'
 HANDOVER_PERIOD = 0.005
 #: Longest jerk-limited stop sampled [s] (a stop from max velocity takes well under 1 s).
 MAX_STOP_DURATION = 10.0
+#: Result codes by name, for the /diagnostics counters (``goals_rejected_<name>``, ...).
+CODE_NAMES = {gt.SUCCESSFUL: 'successful', gt.INVALID_GOAL: 'invalid_goal',
+              gt.INVALID_JOINTS: 'invalid_joints',
+              gt.OLD_HEADER_TIMESTAMP: 'old_header_timestamp',
+              gt.PATH_TOLERANCE_VIOLATED: 'path_tolerance_violated',
+              gt.GOAL_TOLERANCE_VIOLATED: 'goal_tolerance_violated'}
 
 
 def _duration_s(duration) -> float:
@@ -147,7 +153,7 @@ class FollowJointTrajectoryServer:
         self._goal: Optional[_Goal] = None       # the goal owning the reference
         self._waiting: list[_Goal] = []          # accepted, not yet applied or ended
         self._epoch = 0                          # + 1 whenever a goal or the topic takes over
-        self.counters = dict(goals=0, succeeded=0, aborted=0, canceled=0, preempted=0)
+        self.counters = new_counters()
         self._worker = PreparationWorker(self._prepare, lambda message: (None, 'unused'),
                                          lambda: None)
         self._server = ActionServer(node, FollowJointTrajectory, ACTION_NAME,
@@ -163,7 +169,7 @@ class FollowJointTrajectoryServer:
     async def _execute(self, handle):
         """Queue the goal for preparation; the result comes from the tick (or the worker)."""
         goal = _Goal(handle, Future())
-        self.counters['goals'] += 1
+        self.counters['goals_received'] += 1
         self._waiting.append(goal)
         reason = self._worker.submit_trajectory(_GoalJob(goal, handle.request), 0)
         if reason:
@@ -339,9 +345,10 @@ class FollowJointTrajectoryServer:
             self._finish(goal, 'abort', gt.INVALID_GOAL, reason)
             return
         self._epoch += 1
+        self.counters['goals_accepted'] += 1
         if self._goal is not None and not self._goal.done:
-            self.counters['preempted'] += 1
-            self._finish(self._goal, 'abort', gt.INVALID_GOAL, 'preempted by a newer goal')
+            self._finish(self._goal, 'abort', gt.INVALID_GOAL, 'preempted by a newer goal',
+                         preempted=True)
         last = self.servo.reference.last_tick_ns
         goal.start_ns = prepared.start_ns or last          # None: starts at the first tick
         goal.plan = prepared.plan
@@ -395,9 +402,8 @@ class FollowJointTrajectoryServer:
         self._epoch += 1
         goal = self._goal
         if goal is not None and not goal.done:
-            self.counters['preempted'] += 1
             self._finish(goal, 'abort', gt.INVALID_GOAL,
-                         'preempted by a trajectory on the topic')
+                         'preempted by a trajectory on the topic', preempted=True)
         self._goal = None
 
     def on_tick(self, out) -> None:
@@ -412,6 +418,7 @@ class FollowJointTrajectoryServer:
             if goal is not None and not goal.done:
                 self._goal = None
                 goal.done = True
+                self.counters['aborted_internal_error'] += 1
                 goal.future.set_result(FollowJointTrajectory.Result(
                     error_code=gt.INVALID_GOAL, error_string=f'internal error: {exc}'))
 
@@ -468,8 +475,10 @@ class FollowJointTrajectoryServer:
                 max(0, int(offset)), NS_PER_S)
         goal.handle.publish_feedback(f)
 
-    def _finish(self, goal: _Goal, how: str, code: int, message: str) -> None:
-        """End ``goal``: ``how`` 'succeed' | 'abort' | 'canceled', with the result code."""
+    def _finish(self, goal: _Goal, how: str, code: int, message: str,
+                preempted: bool = False) -> None:
+        """End ``goal``: ``how`` 'succeed' | 'abort' | 'canceled', with the result code;
+        counted once (``count_end``)."""
         if goal.done:
             return
         goal.done = True
@@ -477,13 +486,13 @@ class FollowJointTrajectoryServer:
             self._waiting.remove(goal)
         if goal is self._goal:
             self._goal = None
+        self.counters[count_end(how, code, started=goal.tracker is not None,
+                                preempted=preempted)] += 1
         handle = goal.handle
         if how == 'canceled' and not handle.is_cancel_requested:
-            how = 'abort'
+            how = 'abort'                 # rclpy allows canceled only after a request
         if handle.is_active:
             getattr(handle, how)()
-        self.counters[{'succeed': 'succeeded', 'abort': 'aborted',
-                       'canceled': 'canceled'}[how]] += 1
         text = f'goal {how}: code {code}{": " + message if message else ""}'
         if code == gt.SUCCESSFUL:    # rclpy: one severity per call site
             self.node.get_logger().info(text)
@@ -499,6 +508,43 @@ class FollowJointTrajectoryServer:
 
     def stop(self) -> None:
         self._worker.stop()
+
+    def destroy(self) -> None:
+        """Stop the worker and destroy the action server (idempotent). ``Node.destroy_node``
+        destroys no waitable: an action server left alive keeps the node's rcl handle, and
+        so the context's DDS participant with its endpoints, alive after the node is gone."""
+        self.stop()
+        if self._server is not None:
+            self._server.destroy()
+            self._server = None
+
+
+def new_counters() -> dict:
+    """The server's counters (on /diagnostics with the prefix ``action_``), all 0.
+
+    ``goals_received`` counts every goal; each ends in exactly one of the others but
+    ``goals_accepted`` (valid and applied: it took over the reference), so
+    received = rejected + canceled + succeeded + preempted + aborted + the goals in flight."""
+    counters = dict(goals_received=0, goals_accepted=0)
+    for code in (gt.INVALID_GOAL, gt.INVALID_JOINTS, gt.OLD_HEADER_TIMESTAMP):
+        counters[f'goals_rejected_{CODE_NAMES[code]}'] = 0
+    counters.update(succeeded=0, canceled=0, preempted=0)
+    for code in (gt.PATH_TOLERANCE_VIOLATED, gt.GOAL_TOLERANCE_VIOLATED, gt.INVALID_GOAL):
+        counters[f'aborted_{CODE_NAMES[code]}'] = 0
+    counters['aborted_internal_error'] = 0
+    return counters
+
+
+def count_end(how: str, code: int, started: bool, preempted: bool) -> str:
+    """The counter a goal's end goes to: ``how`` 'succeed' | 'abort' | 'canceled'; a goal
+    that never ``started`` (was not applied) and is aborted was rejected with ``code``."""
+    if how == 'succeed':
+        return 'succeeded'
+    if how == 'canceled':
+        return 'canceled'
+    if preempted:
+        return 'preempted'
+    return f'{"aborted" if started else "goals_rejected"}_{CODE_NAMES[code]}'
 
 
 def jerk_limited_stop(position, velocity, acceleration, max_acceleration, max_jerk,
