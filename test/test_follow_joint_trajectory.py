@@ -48,7 +48,7 @@ class Rig:
         self.client_node = ros.add(rclpy.node.Node, [], node_name='fjt_client')
         self.client = ActionClient(self.client_node, FollowJointTrajectory,
                                    '/controller/follow_joint_trajectory')
-        ros.spin_until(self.client.server_is_ready, 'the action server', timeout=120.0)
+        ros.spin_until(self.client.server_is_ready, 'the action server')
         self.plant = None if stuck else JointPlant(TWO.joints, TWO.controller.period)
         self.stamp = BASE
         self.states, self.torques = [], []
