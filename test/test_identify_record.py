@@ -14,7 +14,7 @@ from fj_msgs_py import topics  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TRUE = ROOT / 'config' / 'examples' / 'true_robot.yaml'
-SHORT = ['--joint', 'axis1', '--periods', '2', '--period-s', '0.5']
+SHORT = ['--joint', 'axis1', '--periods', '3', '--period-s', '0.5']
 
 
 def _stamp_ns(msg) -> int:
