@@ -167,7 +167,7 @@ def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 0
         probe.destroy_node()
-    store = typestore_with([])
+    store = typestore_with(['control_msgs/msg/JointTrajectoryControllerState'])
     found = {}
     with Reader(path) as reader:
         for connection, _, raw in reader.messages():
