@@ -154,3 +154,82 @@ def test_open_loop_torque_reproduces_the_link_reference_on_the_coupled_plant(gra
     decoupled = run(diagonal)
     print('open loop, without the off-diagonal M_ij: largest link error', decoupled)
     assert decoupled > 20 * coupled
+
+
+# --- the tracking controller that takes it (robust_ff_coupled) --------------------------------
+
+def coupled_controller(joints, q0, coupled):
+    from fj_control.core.coupled_tracking import CoupledTrackingController
+    from fj_control.core.joint_controller import design_joint
+    from fj_control.core.params import ControllerParams
+    model = RobotModel()
+    ratios = model.load_inertia(q0) / np.array([j.link_inertia for j in joints])
+    base = ControllerParams().tracking()
+    designs = [design_joint(j.at_inertia(float(r)), base, disturbance=True)
+               for j, r in zip(joints, ratios)]
+    return CoupledTrackingController(designs, coupled)
+
+
+def test_coupled_controller_holds_a_pose_with_the_gravity_torque_alone():
+    """At rest on the reference (spring carrying gravity), the equilibrium: torque g(q)/r,
+    integrator empty, estimate unchanged, tick after tick."""
+    from fj_control.core.coupled_tracking import CoupledDesign
+    joints = load_robot().joints
+    q0 = POSES['iii']
+    ff = FlatFeedforward(RobotModel(), joints)
+    zero = np.zeros(6)
+    ref = ff.controller_reference(q0, zero, zero, zero, zero)
+    ctrl = coupled_controller(joints, q0, CoupledDesign(link_loop=1.0, robust_gain=0.005))
+    ctrl.reset(ref.theta_m)
+    for _ in range(5):
+        torque = ctrl.track(ref.theta_m, ref)
+    np.testing.assert_allclose(torque, ref.offset, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ctrl.iota, 0.0, atol=1e-15)
+    assert np.abs(ref.offset[1:3]).max() > 1.0         # axes 2, 3 carry gravity
+
+
+def test_coupled_design_refuses_bad_numbers():
+    from fj_control.core.coupled_tracking import CoupledDesign
+    with pytest.raises(ValueError, match='link_loop'):
+        CoupledDesign(link_loop=0.5)
+    with pytest.raises(ValueError, match='slope'):
+        CoupledDesign(slope=-1.0)
+
+
+def test_coupled_controller_tracks_six_axes_on_the_coupled_plant():
+    """Closed loop on the coupled plant with friction and encoder quantisation, started in
+    the reference's state: the link stays within 5e-4 rad of q_d (2.3e-4 measured) over 0.6 s of the motion
+    of the open-loop test; without the coupling torque as the observer's known input the
+    observer mistakes the coupling for motion and the error is over 5x larger."""
+    from fj_control.core.coupled_tracking import CoupledDesign
+    joints = load_robot().joints
+    model = RobotModel()
+    q0 = POSES['iii']
+    ff = FlatFeedforward(model, joints)
+
+    def run(coupled):
+        ctrl = coupled_controller(joints, q0, coupled)
+        plant = CoupledRobotPlant(joints, model, 1e-3)
+        start = ff.controller_reference(*robot_motion(0.0, q0))
+        plant.x = np.column_stack([start.theta_m, start.omega_m, q0, np.zeros(6)])
+        ctrl.reset(plant.measured_motor_angle)
+        ctrl.x_hat[:, 1:4] = np.column_stack([start.omega_m, start.theta_s, start.link_velocity])
+        ctrl.torque = start.torque.copy()
+        worst, peak = 0.0, 0.0
+        for i in range(600):
+            ref = ff.controller_reference(*robot_motion(i * 1e-3, q0))
+            torque = ctrl.track(plant.measured_motor_angle, ref)
+            assert np.all(np.abs(torque) <= plant.limit)
+            plant.step(torque)
+            peak = max(peak, float(np.max(np.abs(torque) / plant.limit)))
+            worst = max(worst, float(np.abs(plant.link_angle
+                                            - robot_motion((i + 1) * 1e-3, q0)[0]).max()))
+        return worst, peak
+
+    informed, peak = run(CoupledDesign(link_loop=0.0))
+    blind, _ = run(CoupledDesign(link_loop=0.0, observer_input=False))
+    print('closed loop: largest link error', informed, 'without the observer input', blind,
+          'peak torque / limit', peak)
+    assert peak < 1.0
+    assert informed < 5e-4
+    assert blind > 5 * informed

@@ -19,6 +19,14 @@ loop (the sliding variable ``s`` through the motor reference), ``c = 0`` drops i
 loop tracks the motor reference alone (the link then follows through the exact inverse
 model; its error is left to model mismatch). :class:`CoupledDesign` holds ``lambda``,
 ``k``, ``c`` and the feedback poles of the method.
+
+The observer (robust_ff's, with the motor-torque disturbance ``d``) models each link as
+``J^_L w_L' = K^ th_s + D_s w_s - B^_L w_L``; on the coupled robot the link feels in
+addition ``-(tau_s,dyn - J^_L q'' - B^_L q')``, the coupling, Coriolis and inertia error.
+With ``observer_input`` that torque, evaluated on the reference, is a known input of the
+observer's prediction (``x^ += Gamma_L c``, ``Gamma_L`` the ZOH column of ``-1/J^_L`` on
+``w_L``), so its torsion and link-velocity estimates are not biased by the coupling and
+``d^`` is left with what the model does not know (friction).
 """
 from __future__ import annotations
 
@@ -28,6 +36,7 @@ import numpy as np
 
 from .flat_feedforward import ControllerReference
 from .joint_controller import JointController, _Derived
+from .model import observer_matrices, zoh
 
 
 @dataclass(frozen=True)
@@ -43,6 +52,7 @@ class CoupledDesign:
     robust_gain: float = 0.0
     link_loop: float = 0.0
     feedback_poles: tuple[tuple[float, float], ...] | None = None
+    observer_input: bool = True
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.slope) and self.slope >= 0 and np.isfinite(self.robust_gain)
@@ -66,12 +76,31 @@ class CoupledTrackingController(JointController):
                          transport_delay=0, kernel=kernel)
         self.link_loop = np.full(n, float(coupled.link_loop))
         self.slope = np.full(n, float(coupled.slope))
+        self.observer_input = bool(coupled.observer_input)
+        columns = []
+        for d in designs:
+            a, _, _ = observer_matrices(d.joint, disturbance=True)
+            b_link = np.zeros((5, 1))
+            b_link[3, 0] = -1.0 / d.joint.link_inertia
+            columns.append(zoh(a, b_link, d.period)[1][:, 0])
+        self.gamma_link = np.array(columns)
+
+    def coupling_torque(self, ref: ControllerReference) -> np.ndarray:
+        """Link torque the decoupled observer model lacks, on the reference (N,) [N m]:
+        ``tau_s,dyn - J^_L q_d'' - B^_L w_d``."""
+        return (ref.spring_torque - self.inertia * ref.link_acceleration
+                - self.damping * ref.link_velocity)
 
     def track(self, motor_angle: np.ndarray, ref: ControllerReference) -> np.ndarray:
         """One tick with the coupled reference ``ref``; returns the motor torques (N,)."""
         if not self._derived.current(self):
             self._derived = _Derived(self)
-        pred, theta_l = self._observe(np.asarray(motor_angle, dtype=float))
+        motor_angle = np.asarray(motor_angle, dtype=float)
+        pred = np.einsum('nij,nj->ni', self.phi, self.x_hat) + self.gamma * self.torque[:, None]
+        if self.observer_input:
+            pred += self.gamma_link * self.coupling_torque(ref)[:, None]
+        pred += self.obs_gain * (motor_angle - pred[:, 0])[:, None]
+        theta_l = pred[:, 0] / self.r - pred[:, 2]
         error = theta_l - ref.link_position
         error_rate = pred[:, 3] - ref.link_velocity
         s = error_rate + self.slope * error

@@ -83,7 +83,10 @@ class ControllerReference(NamedTuple):
     gravity-free observer estimates); ``link_position``, ``link_velocity``: ``q_d + g/K``
     and its rate (the observer's link angle ``th_m/r - th_s^`` in those variables);
     ``torque``: motor torque feedforward net of
-    ``offset = g(q_d)/r``, which is passed as the torque offset.
+    ``offset = g(q_d)/r``, which is passed as the torque offset; ``spring_torque``:
+    ``tau_s - g`` (link side, what the spring carries beyond gravity) and
+    ``link_acceleration`` ``q_d''``, from which the controller's observer takes the link
+    torque its decoupled model lacks.
     """
 
     theta_m: np.ndarray
@@ -94,6 +97,8 @@ class ControllerReference(NamedTuple):
     link_velocity: np.ndarray
     torque: np.ndarray
     offset: np.ndarray
+    spring_torque: np.ndarray
+    link_acceleration: np.ndarray
 
 
 def _pinocchio_model(model) -> pinocchio.Model:
@@ -204,4 +209,5 @@ class FlatFeedforward:
         return ControllerReference(ref.theta_m, ref.omega_m, ref.theta_s - twist,
                                    ref.omega_s - twist_rate, np.asarray(q, float) + twist,
                                    np.asarray(qd, float) + twist_rate,
-                                   ref.torque - offset, offset)
+                                   ref.torque - offset, offset, ref.spring_torque - ref.gravity,
+                                   np.asarray(qdd, float).copy())
