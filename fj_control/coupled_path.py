@@ -42,7 +42,14 @@ from .core.flat_feedforward import FlatFeedforward
 from .core.joint_controller import design_joint
 from .core.params import JointParams, RobotConfig, load_robot
 from .core.robot_model import RobotModel
-from . import path_experiment as pe
+try:        # the path experiment's package after the layout move (issue 17), else its module
+    from .experiments import path as pe
+    from .experiments.grid import GainBook
+    from .experiments.path.reference import _moving_average
+except ImportError:
+    from . import path_experiment as pe
+    from .experiment import GainBook
+    from .path_experiment import _moving_average
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 
 #: s: the three moving averages of the C^4 time law (its snap continuous)
@@ -91,7 +98,7 @@ def smooth_path_trajectory(model: RobotModel, joints: Sequence[JointParams],
     s = np.where(t_fine < t_grid[-1], s_grid[k] + sd_grid[k] * tau + 0.5 * u[k] * tau ** 2,
                  path.length)
     for count in counts:
-        s = pe._moving_average(s, count)
+        s = _moving_average(s, count)
     at_rest = [(1, 0.0), (2, 0.0), (3, 0.0)]
     s_of_t = make_interp_spline(t_fine, np.clip(s, 0.0, path.length), k=SEPTIC,
                                 bc_type=(at_rest, at_rest))
@@ -236,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     quintic = pe.path_trajectory(model, joints, path, robot.controller.period)
     smooth = smooth_path_trajectory(model, joints, path, robot.controller.period)
     ratios = pe.design_ratios(model, joints, quintic.q[0])
-    books = [pe.GainBook(j, robot.controller) for j in joints]
+    books = [GainBook(j, robot.controller) for j in joints]
     rows = []
     link, torque = pe.simulate_path('robust_ff', quintic, model, joints, robot, ratios, books)
     rows.append(path_row('robust_ff (quintic)', quintic, link, torque, model, joints, distance))

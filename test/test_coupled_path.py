@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from fj_control import coupled_path as cp
-from fj_control import path_experiment as pe
+
+pe = cp.pe        # the path experiment (before or after the layout move)
 
 SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
 
@@ -53,7 +54,7 @@ def test_robust_ff_coupled_meets_the_bars_on_the_short_path(model, robot, smooth
     ratios = pe.design_ratios(model, joints, smooth.q[0])
     link, torque = cp.simulate_coupled(smooth, model, joints, robot, ratios)
     row = cp.path_row('robust_ff_coupled', smooth, link, torque, model, joints, distance)
-    books = [pe.GainBook(j, robot.controller) for j in joints]
+    books = [cp.GainBook(j, robot.controller) for j in joints]
     link_ff, torque_ff = pe.simulate_path('robust_ff', quintic, model, joints, robot, ratios,
                                           books)
     base = cp.path_row('robust_ff', quintic, link_ff, torque_ff, model, joints, distance)
