@@ -284,7 +284,7 @@ def headline(m: dict) -> dict:
         'can_bridge_cycle_us_median': m['can_cycle']['p50_us'],
     }
     for label, g in m.get('safety_gap', {}).items():
-        key = 'default' if 'default' in label else 'raised'
+        key = label.replace(' intake, limit ', '_').replace(' ', '_')
         for window in ('quiet', '20000_names', '100000_points'):
             out[f'safety_gap_{key}_limit_{window}_periods'] = g[window]
     for name, r in m['loop'].items():
@@ -381,7 +381,7 @@ def analysis(m: dict, h: dict) -> str:
   ({", ".join(f'{k} {v["realtime_factor"]:.2f}x' for k, v in m["lockstep"].items())}).
   Two processes pay two DDS hops and wake-ups per tick; one process with the
   SingleThreadedExecutor pays a wait-set rebuild per callback. ``fj-sim`` (one process,
-  SingleThreadedExecutor; ``bringup.py`` is not a file of this issue) gets the
+  SingleThreadedExecutor; ``bringup/sim.py`` is not a file of this issue) gets the
   combined_events figure by passing ``executor=EventsExecutor(context=...)`` to
   ``spin_until_stopped``.
 * **Offline >= 200x real time, 6 joints: missed,
