@@ -1,10 +1,11 @@
 """robust_ff_coupled on the sec. 4.2 path: the C^4 reference and the bars on a short path."""
+import csv
+
 import numpy as np
 import pytest
 
-from fj_control import coupled_path as cp
-
-pe = cp.pe        # the path experiment (before or after the layout move)
+from fj_control.experiments.path import coupled as cp
+from fj_control.experiments import path as pe
 
 SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
 
@@ -12,11 +13,6 @@ SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08
 @pytest.fixture(scope='module')
 def smooth(model, robot):
     return cp.smooth_path_trajectory(model, robot.joints, SHORT, robot.controller.period)
-
-
-@pytest.fixture(scope='module')
-def quintic(model, robot):
-    return pe.path_trajectory(model, robot.joints, SHORT, robot.controller.period)
 
 
 def test_c4_reference_is_consistent_and_keeps_the_limits(robot, smooth):
@@ -46,19 +42,22 @@ def test_c4_reference_is_consistent_and_keeps_the_limits(robot, smooth):
     np.testing.assert_allclose(smooth.q[-1], smooth.q[0], atol=1e-9)
 
 
-def test_robust_ff_coupled_meets_the_bars_on_the_short_path(model, robot, smooth, quintic):
-    """Max <= 1 mm, RMS <= 0.4 mm, hold error <= 0.05 mm, no saturation; and far below
-    robust_ff on the same path (the quintic reference it runs)."""
-    joints = robot.joints
-    distance = pe.PathDistance(SHORT)
-    ratios = pe.design_ratios(model, joints, smooth.q[0])
-    link, torque = cp.simulate_coupled(smooth, model, joints, robot, ratios)
-    row = cp.path_row('robust_ff_coupled', smooth, link, torque, model, joints, distance)
-    books = [cp.GainBook(j, robot.controller) for j in joints]
-    link_ff, torque_ff = pe.simulate_path('robust_ff', quintic, model, joints, robot, ratios,
-                                          books)
-    base = cp.path_row('robust_ff', quintic, link_ff, torque_ff, model, joints, distance)
-    print(row, base)
+@pytest.mark.timeout(900)
+def test_robust_ff_coupled_meets_the_bars_on_the_short_path(tmp_path):
+    """Through ``run_path`` (as ``fj-experiment path``): max <= 1 mm, RMS <= 0.4 mm, hold
+    error <= 0.05 mm, no saturation; far below robust_ff on the same path; path.csv carries
+    ``hold_error_mm`` and ``peak_torque_ratio`` for every method."""
+    rows = pe.run_path(tmp_path, methods=['robust_ff', 'robust_ff_coupled'], path=SHORT,
+                       figures=False, damping=False)
+    with open(tmp_path / 'path.csv', encoding='utf-8') as stream:
+        written = {r['method']: r for r in csv.DictReader(stream)}
+    rows = {r['method']: r for r in rows}
+    print(rows)
+    row, base = rows['robust_ff_coupled'], rows['robust_ff']
     assert row['max_path_error_mm'] <= 1.0 and row['rms_path_error_mm'] <= 0.4
     assert row['hold_error_mm'] <= 0.05 and row['peak_torque_ratio'] < 1.0
     assert row['max_path_error_mm'] < 0.5 * base['max_path_error_mm']
+    assert base['hold_error_mm'] > 5 * row['hold_error_mm']
+    for method, r in rows.items():
+        for column in ('hold_error_mm', 'peak_torque_ratio'):
+            assert float(written[method][column]) == pytest.approx(r[column], rel=1e-5)

@@ -10,6 +10,8 @@ from fj_control.experiments import path as pe
 from fj_control.experiments.grid import GainBook
 
 SHORT = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
+#: robust_ff_coupled runs its own reference and is tested in test_coupled_path (time)
+METHODS = tuple(m for m in pe.PATH_METHODS if m != 'robust_ff_coupled')
 
 
 @pytest.fixture(scope='module')
@@ -25,7 +27,7 @@ def ref(model, robot, path):
 @pytest.fixture(scope='module')
 def short_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('path')
-    run = pe.run_path(out, path=SHORT, details=True, damping=False)
+    run = pe.run_path(out, METHODS, path=SHORT, details=True, damping=False)
     with open(out / 'path.csv', encoding='utf-8') as stream:
         written = list(csv.DictReader(stream))
     return run, written, out
@@ -150,7 +152,7 @@ def test_robust_ff_follows_the_path_far_better_than_conventional(short_run):
 def test_csv_and_figures_are_written(short_run):
     run, written, out = short_run
     assert list(written[0]) == list(pe.CSV_COLUMNS)
-    assert [r['method'] for r in written] == list(pe.PATH_METHODS)
+    assert [r['method'] for r in written] == list(METHODS)
     assert float(written[0]['max_path_error_mm']) == pytest.approx(
         run.rows[0]['max_path_error_mm'], rel=1e-5)
     for name in ('fig9_path.png', 'fig10_corners.png', 'path_error.png'):
@@ -199,7 +201,7 @@ def rows_of(run):
 def test_every_method_runs_the_path_without_saturating_or_diverging(short_run):
     run, _, _ = short_run
     rows = rows_of(run)
-    assert list(rows) == list(pe.PATH_METHODS)
+    assert list(rows) == list(METHODS)
     # values of this deterministic run, pinned to 5 %
     for method, max_mm in (('ppi_ff', 6.74), ('shaper_zv', 16.50), ('shaper_zvd', 20.42),
                            ('conventional_posesched', 14.07), ('robust_ff_posesched', 1.66)):
@@ -211,7 +213,7 @@ def test_every_method_runs_the_path_without_saturating_or_diverging(short_run):
     # robust_scheduled is robust with the scheduled k: the same k, the same run
     assert rows['robust_scheduled']['max_path_error_mm'] == pytest.approx(
         rows['robust']['max_path_error_mm'], abs=1e-3)
-    for method in pe.PATH_METHODS:
+    for method in METHODS:
         if method != 'modified':
             assert rows[method]['end_path_error_mm'] < 1.0, method       # settles back
     assert rows['ppi_ff']['peak_torque_ratio'] <= 1.0

@@ -62,7 +62,9 @@ followed by the tool point (payload centre) with the flange pointing down. Pipel
    method's record (motion and 0.3 s hold; the shapers' motion is longer by their delay).
 
 Modules, one per concern: ``geometry`` (1), ``reference`` (2-3), ``control`` (4: designs, pose
-scheduling), ``simulation`` (4-5), ``run`` (6: metrics, CSV, tables, command line), ``figures``.
+scheduling), ``simulation`` (4-5), ``run`` (6: metrics, CSV, tables, command line), ``figures``;
+``coupled``: ``robust_ff_coupled``, the coupling fed forward through the rigid-body and
+elastic-joint inverse model on a C^4 reference (``docs/coupled_feedforward.md``).
 This package re-exports their public names.
 """
 
@@ -77,3 +79,5 @@ from .simulation import (coupled_loop_damping, GRAVITY_MODES, method_reference, 
                          simulate_path, SimulationLog, tool_points)
 from .run import (CSV_COLUMNS, main_path, markdown_table, PathRun, run_path, write_csv)
 from .figures import path_figures
+from .coupled import (C4_FILTERS, COUPLED_DESIGN, COUPLED_METHOD, coupled_damping, simulate_coupled,
+                      smooth_path_trajectory, SmoothPathTrajectory)

@@ -20,7 +20,8 @@ from ..grid import GainBook
 
 PATH_METHODS = ('conventional', 'modified', 'robust', 'robust_scheduled', 'robust_aggressive',
                 'robust_ff', 'ppi_ff',
-                'shaper_zv', 'shaper_zvd', 'conventional_posesched', 'robust_ff_posesched')
+                'shaper_zv', 'shaper_zvd', 'conventional_posesched', 'robust_ff_posesched',
+                'robust_ff_coupled')
 
 
 # --- controllers and simulation --------------------------------------------------------------

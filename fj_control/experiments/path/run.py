@@ -20,12 +20,14 @@ from ..grid import GainBook, write_csv as write_table
 from .control import (GRID_POINTS, PATH_METHODS, REDESIGN_PERIOD, design_ratios, method_setup,
                       pose_ratios)
 from .figures import path_figures
+from .coupled import COUPLED_METHOD, coupled_damping, simulate_coupled, smooth_path_trajectory
 from .geometry import PathDistance, RoundedRectangle
 from .reference import PathTrajectory, path_trajectory
 from .simulation import (GRAVITY_MODES, SimulationLog, coupled_loop_damping, simulate_path,
                          tool_points)
 
-CSV_COLUMNS = ('method', 'max_path_error_mm', 'rms_path_error_mm', 'duration_s')
+CSV_COLUMNS = ('method', 'max_path_error_mm', 'rms_path_error_mm', 'duration_s', 'hold_error_mm',
+               'peak_torque_ratio')
 
 
 @dataclass
@@ -54,22 +56,26 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
 
     Rows: ``method``, ``max_path_error_mm``, ``rms_path_error_mm``, ``duration_s`` (the
     method's motion, without the hold: for the shapers the shaped one, later by the
-    largest shaper delay), plus ``end_path_error_mm`` (at the end of the hold),
+    largest shaper delay), plus ``end_path_error_mm`` = ``hold_error_mm`` (the tool error at
+    the end of the hold; path.csv carries the latter),
     ``peak_torque_ratio`` (largest |tau| / limit), ``command_path_error_mm`` (largest
     distance of the tool at the *commanded* joint angles to the path: 0 but for the
     shapers, whose per-axis shaping bends the path), ``switches`` (design changes of the
     ``*_posesched`` methods) and, with ``damping``, ``zeta_min`` and ``zeta_hz``
     (:func:`coupled_loop_damping` at the start pose). The errors are over the method's
     whole record (motion and 0.3 s hold). ``gravity``, ``pose_gain``, ``redesign_period``,
-    ``grid_points``: see :func:`simulate_path`. With ``details`` returns a :class:`PathRun`
-    instead of the rows.
+    ``grid_points``: see :func:`simulate_path`. ``robust_ff_coupled`` runs on its own C^4
+    reference of the same path (``coupled.smooth_path_trajectory``, built once, 0.11 s
+    longer) with the coupled inverse model (``coupled.simulate_coupled``); its ``zeta_min``
+    is that of its own loop (``coupled.coupled_damping``). With ``details`` returns a
+    :class:`PathRun` instead of the rows.
     """
     robot = robot or load_robot()
     model = model or RobotModel()
     path = path or RoundedRectangle()
     joints = robot.joints
     for method in methods:
-        if method != 'ppi_ff':
+        if method not in ('ppi_ff', COUPLED_METHOD):
             method_setup(method)                  # unknown names fail before any work
     ref = path_trajectory(model, joints, path, robot.controller.period, **trajectory_options)
     ratios = design_ratios(model, joints, ref.q[0])
@@ -78,13 +84,19 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
     distance = PathDistance(path)
     run = PathRun(path, ref, ratios, np.array([visited.min(0), visited.max(0)]), {}, {}, {}, [])
     limits = np.array([j.torque_limit for j in joints])
+    smooth = None
     for method in methods:
         start = time.perf_counter()
-        log = SimulationLog(ref.t, ref.duration)
-        link, torque = simulate_path(method, ref, model, joints, robot, ratios, books,
-                                     gravity=gravity, pose_gain=pose_gain,
-                                     redesign_period=redesign_period, grid_points=grid_points,
-                                     log=log)
+        if method == COUPLED_METHOD:      # its own C^4 reference of the same path (coupled.py)
+            smooth = smooth or smooth_path_trajectory(model, joints, path, robot.controller.period)
+            log = SimulationLog(smooth.t, smooth.duration, reference=smooth)
+            link, torque = simulate_coupled(smooth, model, joints, robot, ratios)
+        else:
+            log = SimulationLog(ref.t, ref.duration)
+            link, torque = simulate_path(method, ref, model, joints, robot, ratios, books,
+                                         gravity=gravity, pose_gain=pose_gain,
+                                         redesign_period=redesign_period,
+                                         grid_points=grid_points, log=log)
         tool = tool_points(model, link)
         error = distance(tool)
         run.tool[method], run.error[method], run.torque[method] = tool, error, torque
@@ -92,11 +104,15 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
         row = {'method': method, 'max_path_error_mm': 1e3 * float(error.max()),
                'rms_path_error_mm': 1e3 * float(np.sqrt(np.mean(error ** 2))),
                'duration_s': log.duration, 'end_path_error_mm': 1e3 * float(error[-1]),
+               'hold_error_mm': 1e3 * float(error[-1]),
                'peak_torque_ratio': float(np.max(np.abs(torque) / limits)),
                'command_path_error_mm': 1e3 * float(
                    distance(tool_points(model, log.reference.q)).max()),
                'switches': log.switches}
-        if damping:
+        if damping and method == COUPLED_METHOD:
+            zeta, hz = coupled_damping(ref.q[0], model, joints, robot, ratios)
+            row['zeta_min'], row['zeta_hz'] = float(zeta.min()), float(hz[np.argmin(zeta)])
+        elif damping:
             row['zeta_min'], row['zeta_hz'] = coupled_loop_damping(
                 method, ref.q[0], model, joints, robot, ratios, books)
         run.rows.append(row)

@@ -1,9 +1,9 @@
-"""The sec. 4.2 path with the coupling fed forward: ``robust_ff_coupled`` and a C^4 reference.
+"""``robust_ff_coupled`` on the sec. 4.2 path: the coupling fed forward, and a C^4 reference.
 
 ``robust_ff_coupled`` (``core.coupled_tracking``) runs robust_ff's tracking loop on the motor
 reference and torque of the coupled inverse model (``core.flat_feedforward``: RNEA of the
 joint reference plus the elastic-joint flat output). That model needs the reference to the
-fourth derivative. The path's quintic reference (``path_experiment.path_trajectory``: two
+fourth derivative. The path's quintic reference (``reference.path_trajectory``: two
 moving averages, 25 and 10 ms, of a bang-bang ``s''``, then quintic splines) has a
 continuous jerk, but the snap of its time law steps at the filters' kinks, by up to
 (peak jerk) / 10 ms = 4e4 rad/s^4 on axis 1 (through ``J_m r M_11 q'''' / K`` about 25 N m
@@ -19,38 +19,31 @@ Today's quintic reference stays the default of
 every existing row.
 
 :func:`simulate_coupled` runs the method on the coupled plant as
-``path_experiment.simulate_path`` runs the others (start in static equilibrium, gravity
+``simulation.simulate_path`` runs the others (start in static equilibrium, gravity
 ``g(q_d)/r`` as the torque offset, the link sampled at ``t_i`` before the step), each axis
 designed at ``M_ii(q_0)`` with robust_ff's tracking design and disturbance observer.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from .core.closed_loop import damping_ratios
-from .core.coupled_tracking import CoupledDesign, CoupledTrackingController
-from .core.flat_feedforward import FlatFeedforward
-from .core.joint_controller import design_joint
-from .core.params import JointParams, RobotConfig, load_robot
-from .core.robot_model import RobotModel
-try:        # the path experiment's package after the layout move (issue 17), else its module
-    from .experiments import path as pe
-    from .experiments.grid import GainBook
-    from .experiments.path.reference import _moving_average
-except ImportError:
-    from . import path_experiment as pe
-    from .experiment import GainBook
-    from .path_experiment import _moving_average
+from ...core.closed_loop import damping_ratios
+from ...core.coupled_tracking import CoupledDesign, CoupledTrackingController
+from ...core.flat_feedforward import FlatFeedforward
+from ...core.joint_controller import design_joint
+from ...core.params import JointParams, RobotConfig
+from ...core.robot_model import RobotModel
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
+from .geometry import PATH_STEP, PathDistance, RoundedRectangle
+from .reference import (FINE, HOLD, PathSample, PathTrajectory, _moving_average, joint_path,
+                        time_optimal_scaling)
+from .simulation import tool_points
 
 #: s: the three moving averages of the C^4 time law (its snap continuous)
 C4_FILTERS = (0.030, 0.030, 0.030)
@@ -59,10 +52,12 @@ SEPTIC = 7
 #: coupling torque as the observer's known input, robust_ff's poles
 COUPLED_DESIGN = CoupledDesign(slope=20.0, robust_gain=0.0, link_loop=0.0, observer_input=True)
 SNAP_STEP = 1e-4   # s: central difference of the jerk, for a reference without snap
+#: the path method's name (rows, --methods)
+COUPLED_METHOD = 'robust_ff_coupled'
 
 
 @dataclass(frozen=True, eq=False)
-class SmoothPathTrajectory(pe.PathTrajectory):
+class SmoothPathTrajectory(PathTrajectory):
     """A :class:`PathTrajectory` with the fourth derivative ``qdddd`` (n, 6) of the joint
     reference on its grid (the C^4 reference of :func:`smooth_path_trajectory`)."""
 
@@ -70,29 +65,29 @@ class SmoothPathTrajectory(pe.PathTrajectory):
 
 
 def smooth_path_trajectory(model: RobotModel, joints: Sequence[JointParams],
-                           path: pe.RoundedRectangle, period: float = 1e-3,
-                           filters: Sequence[float] = C4_FILTERS, hold: float = pe.HOLD,
-                           step: float = pe.PATH_STEP) -> SmoothPathTrajectory:
+                           path: RoundedRectangle, period: float = 1e-3,
+                           filters: Sequence[float] = C4_FILTERS, hold: float = HOLD,
+                           step: float = PATH_STEP) -> SmoothPathTrajectory:
     """The path reference, C^4: IK and time scaling as ``path_trajectory``; ``len(filters)``
     causal moving averages of ``s(t)`` (three: ``s''''`` continuous); septic
     splines of ``q(s)`` and ``s(t)`` (at rest at both ends to the third derivative); the
     joint reference's derivatives to the fourth by the chain rule
     ``q'''' = q_s s'''' + q_ss (4 s' s''' + 3 s''^2) + 6 q_sss s'^2 s'' + q_ssss s'^4``;
     a uniform time stretch if a velocity or acceleration limit is exceeded."""
-    s_grid, q_grid = pe.joint_path(model, path, step)
+    s_grid, q_grid = joint_path(model, path, step)
     spline = make_interp_spline(s_grid, q_grid, k=SEPTIC)
     dq = [spline.derivative(n) for n in (1, 2, 3, 4)]
     v_max = np.array([j.max_velocity for j in joints])
     a_max = np.array([j.max_acceleration for j in joints])
     ds = s_grid[1] - s_grid[0]
-    x = pe.time_optimal_scaling(ds, dq[0](s_grid), dq[1](s_grid), v_max, a_max)
+    x = time_optimal_scaling(ds, dq[0](s_grid), dq[1](s_grid), v_max, a_max)
     sd_grid = np.sqrt(x)
     dt = 2.0 * ds / np.maximum(sd_grid[:-1] + sd_grid[1:], 1e-12)
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
     u = (x[1:] - x[:-1]) / (2.0 * ds)
-    counts = [max(1, int(round(f / pe.FINE))) for f in filters]
-    t_end = t_grid[-1] + (sum(counts) + len(counts)) * pe.FINE
-    t_fine = np.arange(0.0, t_end + pe.FINE, pe.FINE)
+    counts = [max(1, int(round(f / FINE))) for f in filters]
+    t_end = t_grid[-1] + (sum(counts) + len(counts)) * FINE
+    t_fine = np.arange(0.0, t_end + FINE, FINE)
     k = np.clip(np.searchsorted(t_grid, t_fine, side='right') - 1, 0, len(u) - 1)
     tau = t_fine - t_grid[k]
     s = np.where(t_fine < t_grid[-1], s_grid[k] + sd_grid[k] * tau + 0.5 * u[k] * tau ** 2,
@@ -134,14 +129,14 @@ def smooth_path_trajectory(model: RobotModel, joints: Sequence[JointParams],
 
     def sample(when):
         s_c, rates, out = evaluate(np.atleast_1d(np.asarray(when, dtype=float)))
-        return pe.PathSample(s_c, rates[0], rates[1], *out[:4])
+        return PathSample(s_c, rates[0], rates[1], *out[:4])
 
     return SmoothPathTrajectory(t=t, s=s_c, sd=rates[0], sdd=rates[1], q=q, qd=qd, qdd=qdd,
                                 qddd=qddd, duration=float(duration), stretch=float(stretch),
                                 evaluator=sample, qdddd=qdddd)
 
 
-def reference_snap(ref: pe.PathTrajectory) -> np.ndarray:
+def reference_snap(ref: PathTrajectory) -> np.ndarray:
     """``q''''`` (n, 6) on the grid: the C^4 reference's own, else central differences of the
     jerk, ``(q'''(t + h) - q'''(t - h)) / 2h`` with ``h`` = :data:`SNAP_STEP` (for the
     quintic reference: its splines' snap, which steps at the filters' kinks)."""
@@ -164,7 +159,7 @@ def coupled_controller(joints: Sequence[JointParams], robot: RobotConfig, ratios
     return CoupledTrackingController(designs, design)
 
 
-def simulate_coupled(ref: pe.PathTrajectory, model: RobotModel, joints, robot: RobotConfig,
+def simulate_coupled(ref: PathTrajectory, model: RobotModel, joints, robot: RobotConfig,
                      ratios, design: CoupledDesign = COUPLED_DESIGN
                      ) -> tuple[np.ndarray, np.ndarray]:
     """robust_ff_coupled along ``ref`` on the coupled plant; link angles and torques (n, 6)."""
@@ -188,7 +183,7 @@ def simulate_coupled(ref: pe.PathTrajectory, model: RobotModel, joints, robot: R
 def coupled_damping(q, model: RobotModel, joints, robot: RobotConfig, ratios,
                     design: CoupledDesign = COUPLED_DESIGN, eps: float = 1e-7):
     """Damping ratios and frequencies [Hz] of the linearised closed loop at rest at ``q``
-    (as ``path_experiment.coupled_loop_damping``: coupled plant without friction,
+    (as ``simulation.coupled_loop_damping``: coupled plant without friction,
     quantisation or torque limit, one-period map by central differences)."""
     smooth = [dataclasses.replace(j, coulomb_friction=0.0) for j in joints]
     ctrl = coupled_controller(joints, robot, ratios, design)
@@ -221,49 +216,9 @@ def coupled_damping(q, model: RobotModel, joints, robot: RobotConfig, ratios,
 def path_row(method: str, ref, link, torque, model, joints, distance) -> dict:
     """One row: max/RMS path error over motion and hold, ``hold_error_mm`` (tool error at the
     end of the hold), ``peak_torque_ratio`` (largest |tau| / limit), motion duration."""
-    error = distance(pe.tool_points(model, link))
+    error = distance(tool_points(model, link))
     limits = np.array([j.torque_limit for j in joints])
     return {'method': method, 'max_path_error_mm': 1e3 * float(error.max()),
             'rms_path_error_mm': 1e3 * float(np.sqrt(np.mean(error ** 2))),
             'duration_s': float(ref.duration), 'hold_error_mm': 1e3 * float(error[-1]),
             'peak_torque_ratio': float(np.max(np.abs(torque) / limits))}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m fj_control.coupled_path``: robust_ff_coupled on the C^4 and the quintic
-    reference, beside robust_ff; table on stdout."""
-    parser = argparse.ArgumentParser(prog='python -m fj_control.coupled_path')
-    parser.add_argument('--config', type=Path, default=None)
-    args = parser.parse_args(argv)
-    robot = load_robot(args.config)
-    model = RobotModel()
-    joints = robot.joints
-    path = pe.RoundedRectangle()
-    distance = pe.PathDistance(path)
-    quintic = pe.path_trajectory(model, joints, path, robot.controller.period)
-    smooth = smooth_path_trajectory(model, joints, path, robot.controller.period)
-    ratios = pe.design_ratios(model, joints, quintic.q[0])
-    books = [GainBook(j, robot.controller) for j in joints]
-    rows = []
-    link, torque = pe.simulate_path('robust_ff', quintic, model, joints, robot, ratios, books)
-    rows.append(path_row('robust_ff (quintic)', quintic, link, torque, model, joints, distance))
-    for name, ref in (('robust_ff_coupled (quintic)', quintic), ('robust_ff_coupled (C4)', smooth)):
-        link, torque = simulate_coupled(ref, model, joints, robot, ratios)
-        rows.append(path_row(name, ref, link, torque, model, joints, distance))
-    zeta, hz = coupled_damping(quintic.q[0], model, joints, robot, ratios)
-    print('| method | max [mm] | RMS [mm] | hold [mm] | peak torque / limit | duration [s] |')
-    print('|---|---|---|---|---|---|')
-    for r in rows:
-        print(f"| {r['method']} | {r['max_path_error_mm']:.3f} | {r['rms_path_error_mm']:.3f} | "
-              f"{r['hold_error_mm']:.4f} | {r['peak_torque_ratio']:.2f} | {r['duration_s']:.3f} |")
-    worst = int(np.argmin(zeta))
-    print(f'robust_ff_coupled coupled loop zeta_min {zeta[worst]:.3f} at {hz[worst]:.1f} Hz; '
-          'modes below 4 Hz: ' + ', '.join(f'{z:.2f}@{f:.2f}'
-                                            for z, f in sorted(set(zip(np.round(zeta, 3),
-                                                                       np.round(hz, 2))),
-                                                               key=lambda p: p[1]) if f < 4))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
