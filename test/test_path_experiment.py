@@ -129,6 +129,7 @@ def test_timing_respects_the_joint_limits(robot, ref):
 
 # --- the experiment ------------------------------------------------------------------------
 
+@pytest.mark.timeout(900)    # the first user of short_run pays for its 11 runs (> 300 s loaded)
 def test_robust_ff_follows_the_path_far_better_than_conventional(short_run):
     run, _, _ = short_run
     rows = {r['method']: r for r in run.rows}
