@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fj_control.progress import progress
+
 from . import (can_loop, core_step, floor, machine, ros_loop, safety_gap, sim_speed, startup,
                synthesis)
 
@@ -50,35 +52,44 @@ def _spread(a, digits: int = 1) -> str:
     return f'min {min(a):.{digits}f}, max {max(a):.{digits}f}'
 
 
-def measure(ros_seconds: float) -> dict:
-    t0 = time.monotonic()
-    out = {'machine': machine.describe(), 'floor_stalls': machine.vcpu_stalls(3.0),
-           'floor_sleep': machine.sleep_loop(3.0)}
-    out['core'] = core_step.bench(ticks=10_000)
-    out['offline'] = sim_speed.offline()
-    out['batched'] = sim_speed.batched()
-    out['robot'] = sim_speed.robot_loop()
-    out['profile'] = sim_speed.profile()
-    out['synthesis'] = synthesis.bench()
-    out['startup'] = startup.gain_server(domain=168)
-    out['callbacks'] = ros_loop.callback_cost(5000)
-    out['idle'] = {f'{ex} {spin}': ros_loop.idle_cpu(ex, spin, 4.0, domain=170 + i)
-                   for i, (ex, spin) in enumerate(ros_loop.IDLE_CASES)}
-    out['lockstep'] = {}
+def _lockstep_medians() -> dict:
+    out = {}
     for i, name in enumerate(ros_loop.BENCH_CONFIGS):    # 3 runs of 3 s: the VM is noisy
         runs = [ros_loop.lockstep(name, 3.0, 1.0, domain=180 + i) for _ in range(3)]
         median_run = sorted(runs, key=lambda r: r['realtime_factor'])[1]
-        out['lockstep'][name] = dict(median_run, runs=[r['realtime_factor'] for r in runs])
-    out['loop'] = {name: ros_loop.run(name, ros_seconds, domain=190 + i)
-                   for i, name in enumerate(ros_loop.BENCH_CONFIGS)}
-    out['safety_gap'] = safety_gap.run(domain=175)
+        out[name] = dict(median_run, runs=[r['realtime_factor'] for r in runs])
+    return out
+
+
+def measure(ros_seconds: float) -> dict:
+    t0 = time.monotonic()
     # the floor in each layout (bare 1 kHz rclpy timer, EventsExecutor, idle neighbours)
     # and the CAN layout as shipped (3 processes), shorter runs: the bench stays ~10 min
     short = min(ros_seconds, 20.0)
-    out['floor'] = {f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)}
-    out['floor']['2p_fifo'] = floor.run(2, short, domain=154, realtime=50)
-    out['can_cycle'] = can_loop.cycle_cost()
-    out['can_loop'] = can_loop.run(short, domain=155)
+    steps = [
+        ('machine', machine.describe), ('floor_stalls', lambda: machine.vcpu_stalls(3.0)),
+        ('floor_sleep', lambda: machine.sleep_loop(3.0)),
+        ('core', lambda: core_step.bench(ticks=10_000)), ('offline', sim_speed.offline),
+        ('batched', sim_speed.batched), ('robot', sim_speed.robot_loop),
+        ('profile', sim_speed.profile), ('synthesis', synthesis.bench),
+        ('startup', lambda: startup.gain_server(domain=168)),
+        ('callbacks', lambda: ros_loop.callback_cost(5000)),
+        ('idle', lambda: {f'{ex} {spin}': ros_loop.idle_cpu(ex, spin, 4.0, domain=170 + i)
+                          for i, (ex, spin) in enumerate(ros_loop.IDLE_CASES)}),
+        ('lockstep', _lockstep_medians),
+        ('loop', lambda: {name: ros_loop.run(name, ros_seconds, domain=190 + i)
+                          for i, name in enumerate(ros_loop.BENCH_CONFIGS)}),
+        ('safety_gap', lambda: safety_gap.run(domain=175)),
+        ('floor', lambda: {**{f'{p}p': floor.run(p, short, domain=150 + p) for p in (1, 2, 3)},
+                           '2p_fifo': floor.run(2, short, domain=154, realtime=50)}),
+        ('can_cycle', can_loop.cycle_cost), ('can_loop', lambda: can_loop.run(short, domain=155)),
+    ]
+    out = {}
+    with progress(total=len(steps), desc='bench', unit='part') as bar:   # on a terminal only
+        for key, run in steps:
+            bar.set_postfix_str(key)
+            out[key] = run()
+            bar.update()
     out['wall_s'] = time.monotonic() - t0
     return out
 
@@ -487,7 +498,11 @@ input) do not depend on which path its batch takes, and that edited design array
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split('\n')[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n  make bench                                  # the whole bench, ~10 min\n'
+               '  .venv/bin/python -m bench.run_all --ros-seconds 20\n\n'
+               'exit status: 0 done, 1 a part failed, 2 bad usage')
     parser.add_argument('--ros-seconds', type=float, default=60.0,
                         help='duration of each real-time ROS loop run [s] (default 60)')
     args = parser.parse_args(argv)

@@ -433,7 +433,14 @@ def run(sync_mode: str, mode: str | None = None, record: str | None = None) -> i
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fj-can', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(
+        prog='fj-can', description=__doc__.split('\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n'
+               '  fj-can                                   # nodes + CAN bridge + simulated drives\n'
+               '  fj-can joint-step --out results --methods conventional robust_ff\n'
+               '  fj-can joint-step --grid --unaware\n\n'
+               'exit status: 0 done, 1 failed, 2 bad usage')
     sub = parser.add_subparsers(dest='command')
     up = sub.add_parser('run', help='controller, gain server, CAN bridge, simulated drives')
     up.add_argument('--realtime', action='store_true',

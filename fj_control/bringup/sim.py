@@ -400,7 +400,15 @@ def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> in
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fj-sim', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(
+        prog='fj-sim', description=__doc__.split('\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n'
+               '  fj-sim                                   # gain server, controller, plant; Ctrl-C stops\n'
+               '  fj-sim run --realtime --record run.mcap\n'
+               '  fj-sim joint-step --out results --methods conventional robust\n'
+               '  fj-sim path --out results/path --no-offline\n\n'
+               'exit status: 0 done, 1 failed, 2 bad usage')
     sub = parser.add_subparsers(dest='command')
     up = sub.add_parser('run', help='bring up gain server, controller and plant (default)')
     up.add_argument('--realtime', action='store_true', help='real-time plant (default lockstep)')

@@ -26,6 +26,7 @@ from ..core.params import ControllerParams, JointParams, RobotConfig, load_robot
 from ..core.reference import Reference, jerk_limited
 from ..core.robust_gain import robust_design
 from ..core.schedule import GainSchedule
+from ..progress import progress
 from fj_plant_sim.joint_plant import JointPlant
 
 RATIOS = (0.2, 0.5, 1.0, 1.5, 2.0)
@@ -136,9 +137,9 @@ def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarra
     torque = np.empty((n_steps, n))
     ppi = [i for i, c in enumerate(cases) if c.method == 'ppi_ff']
     rest = [i for i, c in enumerate(cases) if c.method != 'ppi_ff']
-    for idx in (ppi, rest):
-        if not idx:
-            continue
+    batches = [idx for idx in (ppi, rest) if idx]
+    bar = progress(total=n_steps * len(batches), desc=f'sec. 4.1 grid, {n} cases', unit='tick')
+    for idx in batches:
         sub = [cases[i] for i in idx]
         ctrl = make_controller(sub, joint, controller, gains)
         refs = peers.shaped_references(sub, joint, controller, ref)
@@ -149,6 +150,10 @@ def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarra
                             refs.acceleration[i], refs.jerk[i])
             plant.step(tau)
             torque[i, idx] = plant.applied_torque
+            if i % 100 == 99:
+                bar.update(100)
+        bar.update(n_steps % 100)
+    bar.close()
     return link, torque
 
 
@@ -222,16 +227,18 @@ def ideal_motor_run(joint: JointParams, case: Case, controller: ControllerParams
 
 
 def joint_step(out: Path | None, robot: RobotConfig | None = None, methods=METHODS,
-               jerk: float = DEFAULT_JERK, figures: bool = True) -> list[dict]:
-    """Run the sec. 4.1 grid; return one row per case (and write CSV/figures to ``out``)."""
+               jerk: float = DEFAULT_JERK, figures: bool = True, ratios=RATIOS,
+               errors=ERRORS) -> list[dict]:
+    """Run the sec. 4.1 grid (``methods`` x load-inertia ``ratios`` x inertia and stiffness
+    ``errors``); return one row per case (and write CSV/figures to ``out``)."""
     robot = robot or load_robot()
     joint, controller = robot.joints[0], robot.controller
     ref = axis_reference(joint, controller.period, jerk)
     gains = GainBook(joint, controller)
-    cases = grid(methods)
+    cases = grid(methods, ratios, errors)
     link, torque = simulate(cases, joint, controller, gains, ref)
     rows = []
-    for i, case in enumerate(cases):
+    for i, case in enumerate(progress(cases, desc='sec. 4.1 metrics and damping', unit='case')):
         m = step_metrics(ref.t, ref.position, link[:, i], torque[:, i], ref.duration)
         row = dataclasses.asdict(case)
         row.update(dataclasses.asdict(m))

@@ -16,7 +16,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 from fj_control.core.params import RobotConfig  # noqa: E402
 
 from .experiment import Run, Settings  # noqa: E402
-from .runner import LOCKSTEP_WATCHDOG_S, IdentifierNode, spin_until  # noqa: E402
+from .runner import LOCKSTEP_WATCHDOG_S, IdentifierNode, spin_run, spin_until  # noqa: E402
 
 
 def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
@@ -56,7 +56,7 @@ def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
                    'the identifier to subscribe to the encoders')
         if not bridge.start():
             raise RuntimeError(f'CAN bring-up failed: {bridge.fault}')
-        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run over CAN')
+        spin_run(executor, ident.run, timeout, 'the identification run over CAN')
         if not bridge.operational:
             raise RuntimeError(f'CAN bridge faulted: {bridge.fault}')
         return ident.run

@@ -36,7 +36,15 @@ def _floats(text: str) -> tuple[float, ...]:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='fj-identify', description=__doc__.split('\n')[0])
+    p = argparse.ArgumentParser(
+        prog='fj-identify', description=__doc__.split('\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n'
+               '  fj-identify sim --true-params config/examples/true_robot.yaml --joint axis1 '
+               '--periods 4 --compare --out results/identify\n'
+               '  fj-identify ros --joint axis1 --out results/identify   # against running nodes\n\n'
+               'exit status: 0 identified, 1 a fit not good enough, 2 bad usage or config, '
+               '3 refused by the pre-check, 4 run aborted, 5 no fit')
     sub = p.add_subparsers(dest='command', required=True)
     for name in ('sim', 'ros', 'can'):
         s = sub.add_parser(name)

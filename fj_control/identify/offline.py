@@ -6,6 +6,7 @@ from typing import Sequence
 import numpy as np
 
 from fj_control.core.params import JointParams
+from fj_control.progress import progress
 from fj_plant_sim.joint_plant import JointPlant
 
 from .experiment import Run, Settings
@@ -21,11 +22,14 @@ def run_offline(true_joints: Sequence[JointParams], config_joints: Sequence[Join
     plant = plant or JointPlant(true_joints, period, quantise=quantise)
     run = Run(config_joints, settings)
     run.prepare(period)
-    while not run.done:
-        angles = plant.measured_motor_angle
-        if fault is not None:
-            angles = fault(run.tick, np.array(angles))
-        plant.step(run.step(angles))
+    with progress(total=run.length, desc=f'identify {run.joint.name}', unit='tick') as bar:
+        while not run.done:
+            angles = plant.measured_motor_angle
+            if fault is not None:
+                angles = fault(run.tick, np.array(angles))
+            plant.step(run.step(angles))
+            if run.tick % 500 == 0:
+                bar.update(run.tick - bar.n)
     return run
 
 
@@ -43,6 +47,9 @@ def run_offline_robot(true_robot, config, settings: Settings, plant_model: str =
             plant.reset(np.asarray(pose, float))
     run = Run(config.joints, settings, offset=offset)
     run.prepare(period)
-    while not run.done:
-        plant.step(run.step(plant.measured_motor_angle))
+    with progress(total=run.length, desc=f'identify {run.joint.name}', unit='tick') as bar:
+        while not run.done:
+            plant.step(run.step(plant.measured_motor_angle))
+            if run.tick % 500 == 0:
+                bar.update(run.tick - bar.n)
     return run

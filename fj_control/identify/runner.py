@@ -24,6 +24,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from fj_control.core.params import RobotConfig  # noqa: E402
+from fj_control.progress import progress  # noqa: E402
 from fj_msgs_py import qos, topics  # noqa: E402
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays,  # noqa: E402
                                 make_joint_state, stamp_to_ns)
@@ -103,6 +104,16 @@ def spin_until(executor, done, timeout: float, what: str) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+def spin_run(executor, run, timeout: float, what: str):
+    """Spin until ``run`` is done, with a progress bar over its ticks (on a terminal only)."""
+    with progress(total=run.length, desc=f'identify {run.joint.name}', unit='tick') as bar:
+        def done() -> bool:
+            bar.update(run.tick - bar.n)
+            return run.done
+        spin_until(executor, done, timeout, what)
+    return run
+
+
 def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
             plant_model: str = 'decoupled', pose: Sequence[float] | None = None,
             offset=None, timeout: float = 600.0) -> Run:
@@ -134,8 +145,7 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
         spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
                    'the identifier to subscribe to the encoders')
         plant.start()
-        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
-        return ident.run
+        return spin_run(executor, ident.run, timeout, 'the identification run')
     finally:
         executor.shutdown()
         for node in nodes:

@@ -261,6 +261,23 @@ def _fail_startup(node_name: str, exc: BaseException, args, debug: bool) -> None
     raise SystemExit(2)
 
 
+def node_help(node_class, program: str) -> str:
+    """``--help`` of a node's console command: what it is, how to start it, exit status."""
+    import os
+    name = getattr(node_class, 'NODE_NAME', node_class.__name__)
+    summary = (node_class.__doc__ or '').strip().split('\n')[0]
+    program = os.path.basename(program) or name
+    return (f'usage: {program} [--debug] [--ros-args --params-file FILE -p NAME:=VALUE ...]\n\n'
+            f'{summary}\n\n'
+            f'examples:\n'
+            f'  ros2 run fj_control {program} --ros-args --params-file config/robot.yaml\n'
+            f'  ros2 launch fj_control sim.launch.py      # every node of the simulated robot\n\n'
+            f'--debug prints the traceback of a failed start. Parameters: `ros2 param describe '
+            f'/{name} NAME` while it runs (docs/commands.md).\n'
+            f'exit status: 0 stopped (Ctrl-C, SIGTERM), 1 failed while running, '
+            f'2 bad start (parameters, robot file)\n')
+
+
 def run_node(node_class, args=None, events: bool = False) -> None:
     """The Jazzy ``main()`` idiom for one node, with the signal handling of this module.
 
@@ -274,7 +291,8 @@ def run_node(node_class, args=None, events: bool = False) -> None:
     A failed start (bad parameter file, value or robot: rclpy.init or the node's
     constructor raising) prints one line naming the node, the parameter file(s) and the
     reason, and exits with status 2; ``--debug`` (removed before rclpy sees the arguments)
-    prints the traceback too. An uncaught exception while spinning still runs
+    prints the traceback too; ``-h``/``--help`` (before ``--ros-args``) prints
+    :func:`node_help` and exits 0 without starting anything. An uncaught exception while spinning still runs
     ``safe_stop`` before it propagates.
     """
     import sys
@@ -283,6 +301,10 @@ def run_node(node_class, args=None, events: bool = False) -> None:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if '-h' in own or '--help' in own:
+        print(node_help(node_class, argv[0] if argv else ''), end='')
+        raise SystemExit(0)
     debug = '--debug' in argv
     argv = [a for a in argv if a != '--debug']
     name = getattr(node_class, 'NODE_NAME', node_class.__name__)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ...core.params import RobotConfig, load_robot
 from ...core.robot_model import RobotModel
+from ...progress import progress
 from ..grid import GainBook, write_csv as write_table
 from .control import (GRID_POINTS, PATH_METHODS, REDESIGN_PERIOD, design_ratios, method_setup,
                       pose_ratios)
@@ -78,7 +79,8 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
     distance = PathDistance(path)
     run = PathRun(path, ref, ratios, np.array([visited.min(0), visited.max(0)]), {}, {}, {}, [])
     limits = np.array([j.torque_limit for j in joints])
-    for method in methods:
+    for method in (bar := progress(methods, desc='sec. 4.2 path', unit='method')):
+        bar.set_postfix_str(method)
         start = time.perf_counter()
         log = SimulationLog(ref.t, ref.duration)
         link, torque = simulate_path(method, ref, model, joints, robot, ratios, books,
@@ -134,8 +136,12 @@ def markdown_table(rows: list[dict]) -> str:
 
 def main_path(argv: list[str] | None = None) -> int:
     """``fj-experiment path --out DIR``: run, print the table, write CSV and figures."""
-    parser = argparse.ArgumentParser(prog='fj-experiment path',
-                                     description='sec. 4.2: six-axis path following')
+    parser = argparse.ArgumentParser(
+        prog='fj-experiment path', description='sec. 4.2: six-axis path following',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='examples:\n  fj-experiment path --out results/path\n'
+               '  fj-experiment path --methods conventional robust_ff --no-figures\n\n'
+               'exit status: 0 done, 1 the run failed, 2 bad usage')
     parser.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     parser.add_argument('--config', type=Path, default=None,
                         help='robot YAML (default config/robot.yaml)')
@@ -149,11 +155,18 @@ def main_path(argv: list[str] | None = None) -> int:
                         help='design switching period of the *_posesched methods [ms]')
     parser.add_argument('--no-figures', action='store_true')
     args = parser.parse_args(argv)
-    robot = load_robot(args.config)
+    try:
+        robot = load_robot(args.config)
+    except (OSError, ValueError) as exc:
+        parser.exit(2, f'fj-experiment path: error: --config: {exc}\n')
     start = time.perf_counter()
-    run = run_path(args.out, args.methods, robot, figures=not args.no_figures, details=True,
-                   gravity=args.gravity, pose_gain=not args.no_pose_gain,
-                   redesign_period=1e-3 * args.redesign_ms)
+    try:
+        run = run_path(args.out, tuple(dict.fromkeys(args.methods)), robot,
+                       figures=not args.no_figures, details=True, gravity=args.gravity,
+                       pose_gain=not args.no_pose_gain, redesign_period=1e-3 * args.redesign_ms)
+    except Exception as exc:            # noqa: BLE001  one line, status 1, not a traceback
+        print(f'fj-experiment path: failed: {type(exc).__name__}: {exc}', file=sys.stderr)
+        return 1
     elapsed = time.perf_counter() - start
     path = run.path
     print(f'# sec. 4.2 path: {path.size[0]:g} m x {path.size[1]:g} m rectangle, corner radius '
