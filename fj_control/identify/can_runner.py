@@ -17,7 +17,7 @@ from fj_control.core.params import RobotConfig  # noqa: E402
 
 from .experiment import Run, Settings  # noqa: E402
 from .runner import (LOCKSTEP_WATCHDOG_S, IdentifierNode, add_recorder,  # noqa: E402
-                     drain_recorder, recorder_ready, spin_until)
+                     drain_recorder, recorder_ready, spin_run, spin_until)
 
 
 def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
@@ -62,7 +62,7 @@ def run_can(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
                    'the identifier (and the recorder) to subscribe')
         if not bridge.start():
             raise RuntimeError(f'CAN bring-up failed: {bridge.fault}')
-        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run over CAN')
+        spin_run(executor, ident.run, timeout, 'the identification run over CAN')
         drain_recorder(executor, recorder, ident)
         if not bridge.operational:
             raise RuntimeError(f'CAN bridge faulted: {bridge.fault}')

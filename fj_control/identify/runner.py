@@ -24,6 +24,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from fj_control.core.params import RobotConfig  # noqa: E402
+from fj_control.progress import progress  # noqa: E402
 from fj_msgs_py import qos, topics  # noqa: E402
 from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays,  # noqa: E402
                                 make_joint_state, stamp_to_ns)
@@ -138,6 +139,16 @@ def drain_recorder(executor, recorder, ident, timeout: float = 10.0) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+def spin_run(executor, run, timeout: float, what: str):
+    """Spin until ``run`` is done, with a progress bar over its ticks (on a terminal only)."""
+    with progress(total=run.length, desc=f'identify {run.joint.name}', unit='tick') as bar:
+        def done() -> bool:
+            bar.update(run.tick - bar.n)
+            return run.done
+        spin_until(executor, done, timeout, what)
+    return run
+
+
 def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
             plant_model: str = 'decoupled', pose: Sequence[float] | None = None,
             offset=None, timeout: float = 600.0, record=None) -> Run:
@@ -173,7 +184,7 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
         spin_until(executor, lambda: plant.encoders_subscribed and recorder_ready(recorder),
                    30.0, 'the identifier (and the recorder) to subscribe')
         plant.start()
-        spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
+        spin_run(executor, ident.run, timeout, 'the identification run')
         drain_recorder(executor, recorder, ident)
         return ident.run
     finally:
