@@ -153,3 +153,10 @@ def test_a_changed_number_is_caught_and_written_back(texts):
         doc.parse(text, 'no-such-table')
     missing = doc.mismatches(text, {'path': {'no_method': [None] * 7}})
     assert missing == ['path/no_method: row missing in the file']
+
+
+def test_the_readme_is_a_front_door_of_at_most_12000_characters():
+    text = doc.FILES[1].read_text(encoding="utf-8")
+    assert len(text) <= 12_000, len(text)
+    assert text.lstrip().startswith('#') and '`make demo`' in text and '`make test`' in text
+    assert '../shared' not in text and 'robot-axis-data' not in text
