@@ -35,6 +35,7 @@ class Identification:
     refusals: list = field(default_factory=list)
     values: dict = field(default_factory=dict)     # parameter -> value (all reported)
     ci95: dict = field(default_factory=dict)
+    coupled: object = None      # coupled.LinkRow of a coupled-arm run (multi-input fit)
 
     @property
     def accepted(self) -> bool:

@@ -52,6 +52,10 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument('--max-excursion', type=float, default=0.1, help='[rad] link')
         s.add_argument('--weights', default='covariance', choices=('covariance', 'coherence'),
                        help='fit weights: 1/sigma from the period scatter, or from coherence')
+        if name == 'ros':
+            s.add_argument('--watchdog-s', type=float, default=2.0,
+                           help='abort after this long without an encoder message [s, steady '
+                                'time]; a lockstep plant on a loaded machine may need more')
         if name in ('sim', 'can'):
             s.add_argument('--true-params', type=Path, required=True)
         if name == 'sim':
@@ -92,7 +96,7 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
     """One run (through the nodes, or direct) -> the run's record."""
     if args.command == 'ros':
         from .runner import run_ros
-        return run_ros(config, settings, offset=None)
+        return run_ros(config, settings, offset=None, watchdog_s=args.watchdog_s)
     if args.command == 'can':
         from .can_runner import run_can
         return run_can(true_robot, config, settings)
@@ -141,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
         except RefusedError as exc:
             print(f'fj-identify: refused: {exc}', file=sys.stderr)
             return 3
+        except RuntimeError as exc:      # no encoders, a run that never ends
+            print(f'fj-identify: {exc}', file=sys.stderr)
+            return 4
         data = run.arrays()
         tag = f'{args.joint}' + (f'_pose{len(idents)}' if pose is not None else '')
         np.savez_compressed(out / f'run_{tag}.npz', **data)
@@ -152,6 +159,12 @@ def main(argv: list[str] | None = None) -> int:
         except FitError as exc:
             print(f'fj-identify: no fit: {exc}', file=sys.stderr)
             return 5
+        if pose is not None and getattr(args, 'plant', '') == 'coupled':
+            from .coupled import CoupledFitError, from_run
+            try:
+                ident.coupled = from_run(data, ident, config.joints)
+            except CoupledFitError as exc:
+                print(f'fj-identify: no multi-input fit: {exc}', file=sys.stderr)
         pose_truth = truth
         if pose is not None and args.command == 'sim' and args.plant == 'coupled':
             from .pose import model_inertia

@@ -171,8 +171,10 @@ def predict(joint: JointParams, excitation: exc.Excitation, gains: tuple[float, 
 
 def friction_travel(settings: Settings, joint: JointParams) -> float:
     """Link travel of the longest constant-speed segment [rad]."""
+    if not settings.friction_speeds:
+        return 0.0
     v = max(settings.friction_speeds) * joint.max_velocity
-    return v * (settings.friction_hold_s + settings.blend_s) if settings.friction_speeds else 0.0
+    return v * (settings.friction_hold_s + settings.blend_s)
 
 
 def precheck(settings: Settings, joint: JointParams, excitation: exc.Excitation,
@@ -218,6 +220,8 @@ class Record:
     motor_angle: list = field(default_factory=list)
     reference: list = field(default_factory=list)
     phase: list = field(default_factory=list)      # 0 settle, 1 excitation, 2 pause, 3+ segments
+    motor_angles: list = field(default_factory=list)   # every joint (for the coupled fit)
+    torques: list = field(default_factory=list)        # every joint, as commanded
 
 
 def blend_profile(speed: float, hold: float, blend: float, period: float) -> np.ndarray:
@@ -357,6 +361,8 @@ class Run:
             rec.motor_angle.append(float(theta[self.index]))
             rec.reference.append(float(self._ref[self.index]))
             rec.phase.append(int(self.schedule_phase[k]))
+            rec.motor_angles.append(theta.copy())
+            rec.torques.append(tau.copy())
         self._prev = theta
         self.tick += 1
         return tau
@@ -367,6 +373,9 @@ class Run:
         return {'excitation': np.array(rec.excitation), 'torque': np.array(rec.torque),
                 'motor_angle': np.array(rec.motor_angle), 'reference': np.array(rec.reference),
                 'phase': np.array(rec.phase, dtype=int), 'period': self.period,
+                'motor_angles': np.array(rec.motor_angles).reshape(-1, self.n_joints),
+                'torques': np.array(rec.torques).reshape(-1, self.n_joints),
+                'joint_index': self.index,
                 'samples_per_period': self.excitation.n, 'periods': self.settings.periods,
                 'excitation_start': self.excitation_start, 'lines': self.excitation.lines,
                 'gear_ratio': self.joint.gear_ratio,

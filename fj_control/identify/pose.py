@@ -134,14 +134,19 @@ def pose_table(idents, config: RobotConfig, joint: str,
     poses = [p for p, _ in idents]
     values = [i.values['link_inertia'] for _, i in idents]
     lines = ['| pose | J_L identified | 95 % CI | M_ii(q) model | ratio | coupled linear '
-             'equivalent | ratio |', '|---|---|---|---|---|---|---|']
+             'equivalent | ratio | J_L multi-input | 95 % CI | ratio to M_ii |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for (pose, ident), jl in zip(idents, values):
         m = model_inertia(config, pose, joint)
         lo, hi = ident.ci95['link_inertia']
         eq = (coupled_equivalent(true_robot, config, pose, joint)['link_inertia']
               if true_robot is not None else float('nan'))
+        row = getattr(ident, 'coupled', None)
+        multi = (f'{row.link_inertia:.5g} | {row.link_inertia_ci95[0]:.5g} .. '
+                 f'{row.link_inertia_ci95[1]:.5g} | {row.link_inertia / m:.4f}'
+                 if row is not None else '| |')
         lines.append(f'| {ident.pose} | {jl:.5g} | {lo:.5g} .. {hi:.5g} | {m:.5g} | '
-                     f'{jl / m:.4f} | {eq:.5g} | {jl / eq:.4f} |')
+                     f'{jl / m:.4f} | {eq:.5g} | {jl / eq:.4f} | {multi} |')
     mass, corrected = payload_correction(poses, values, joint)
     lines.append(f'\npayload correction from {len(poses)} poses: {mass:.4g} kg '
                  f'(model M_ii then {", ".join(f"{c:.5g}" for c in corrected)})')

@@ -29,7 +29,7 @@ from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arra
                                 make_joint_state, stamp_to_ns)
 from fj_msgs_py.validate import validate_joint_state  # noqa: E402
 
-from .experiment import Run, Settings  # noqa: E402
+from .experiment import RefusedError, Run, Settings  # noqa: E402
 
 NS_PER_S = 1_000_000_000
 #: Steady-time watchdog of a lockstep run [s]: the simulation may stall on a loaded
@@ -41,7 +41,8 @@ class IdentifierNode(Node):
     """Holds every axis, excites one; records the run (``self.run``)."""
 
     def __init__(self, robot: RobotConfig, settings: Settings, offset=None,
-                 watchdog_s: float = 2.0, gap_periods: int = 5, **kwargs):
+                 watchdog_s: float = 2.0, gap_periods: int = 5, armed: bool = True,
+                 **kwargs):
         super().__init__('identifier', **kwargs)
         self.robot = robot
         self.period = robot.controller.period
@@ -54,7 +55,10 @@ class IdentifierNode(Node):
         self._last_stamp: int | None = None
         self._last_torque = np.zeros(len(robot.names))
         self._last_seen = time.monotonic()
-        self.counters = dict(encoders=0, rejected=0, repeated=0)
+        self.counters = dict(encoders=0, rejected=0, repeated=0, unarmed=0)
+        #: encoders before arming are not answered (run_ros: the check for another
+        #: controller comes first; a lockstep plant resends, a real-time one times out)
+        self.armed = armed
         self._pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, qos.CONTROL_STREAM)
         self.create_subscription(JointState, topics.MOTOR_ENCODERS, self._on_encoders,
                                  qos.CONTROL_STREAM)
@@ -73,6 +77,9 @@ class IdentifierNode(Node):
     def _on_encoders(self, msg: JointState) -> None:
         self._last_seen = time.monotonic()
         self.counters['encoders'] += 1
+        if not self.armed:
+            self.counters['unarmed'] += 1
+            return
         stamp = stamp_to_ns(msg.header.stamp)
         if stamp == self._last_stamp:     # a lockstep resend: the same answer, no step
             self.counters['repeated'] += 1
@@ -144,8 +151,11 @@ def run_sim(true_robot: RobotConfig, config: RobotConfig, settings: Settings,
 
 
 def run_ros(config: RobotConfig, settings: Settings, offset=None,
-            timeout: float = 600.0) -> Run:
-    """The run against nodes already up (plant node in real time, CAN bridge, drives)."""
+            timeout: float = 600.0, watchdog_s: float = 2.0, discovery_s: float = 2.0,
+            wait_s: float = 30.0) -> Run:
+    """The run against nodes already up (plant node in lockstep or real time, CAN bridge,
+    drives): discovery for ``discovery_s``, refuse if another node publishes torques,
+    then answer the encoders (waiting up to ``wait_s`` for the first)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     context = rclpy.Context()
@@ -153,14 +163,18 @@ def run_ros(config: RobotConfig, settings: Settings, offset=None,
     executor = EventsExecutor(context=context)
     ident = None
     try:
-        ident = IdentifierNode(config, settings, offset=offset, context=context)
+        ident = IdentifierNode(config, settings, offset=offset, context=context,
+                               watchdog_s=watchdog_s, armed=False)
         executor.add_node(ident)
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + discovery_s
         while time.monotonic() < deadline:   # discovery
             executor.spin_once(timeout_sec=0.05)
         if ident.other_torque_publishers > 0:
-            raise RuntimeError(f'{ident.other_torque_publishers} other publisher(s) on '
+            raise RefusedError(f'{ident.other_torque_publishers} other publisher(s) on '
                                f'{topics.TORQUE_COMMAND}: stop the controller first')
+        ident.armed = True
+        spin_until(executor, lambda: ident.run.tick > 0, wait_s,
+                   f'encoder messages on {topics.MOTOR_ENCODERS} (is the plant or bridge up?)')
         spin_until(executor, lambda: ident.run.done, timeout, 'the identification run')
         return ident.run
     finally:
