@@ -1,5 +1,7 @@
 """The multi-input link-row fit (identify/coupled.py): exact on synthetic linear data, and
 M_ii(q) of the coupled six-axis plant at three poses."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -66,3 +68,40 @@ def test_link_row_exact_on_linear_data(axis):
 def test_link_row_needs_the_all_axis_channels():
     with pytest.raises(coupled.CoupledFitError, match='motor_angles'):
         coupled.fit_link_row({'joint_index': 0}, [])
+
+
+@pytest.mark.timeout(900)
+def test_multi_input_fit_finds_m_ii_on_the_coupled_plant():
+    """Axis 2 at pose iii of the coupled six-axis plant (gravity, 20-bit encoders, no
+    Coulomb friction): the one-axis fit reads J_L 25 % low, the multi-input fit finds the
+    model's M_22(q) and the axis's own K and J_m (the other axes' transmissions known)."""
+    import dataclasses
+
+    from fj_control.identify import analysis
+    from fj_control.identify.experiment import Run, Settings
+    from fj_control.identify.pose import _model, config_at_pose, hold_offset, model_inertia
+    from fj_plant_sim.coupled_plant import CoupledRobotPlant
+    true = load_robot(Path(__file__).resolve().parents[1] / 'config' / 'examples'
+                      / 'true_robot.yaml')
+    joints = [dataclasses.replace(j, coulomb_friction=0.0) for j in true.joints]
+    pose = np.array([0.0, 0.523599, 0.349066, 0.0, 0.698132, 0.0])
+    plant = CoupledRobotPlant(joints, _model(), PERIOD, 4, True, gravity=True)
+    plant.reset(pose, preload=True)
+    config = config_at_pose(load_robot(), pose)
+    run = Run(config.joints, Settings(joint='axis2', periods=3, friction_speeds=()),
+              offset=hold_offset(config, pose))
+    run.prepare(PERIOD)
+    while not run.done:
+        plant.step(run.step(plant.measured_motor_angle))
+    data = run.arrays()
+    ident = analysis.identify(data, config.joints[1])
+    m22 = model_inertia(true, pose, 'axis2')
+    assert ident.values['link_inertia'] < 0.85 * m22          # the one-axis fit's bias
+    row, own = coupled.from_run(data, ident, joints, band_factor=1.5)
+    assert row.link_inertia == pytest.approx(m22, rel=0.01)
+    lo, hi = row.link_inertia_ci95
+    assert hi - lo < 0.02 * m22
+    assert own['stiffness'] == pytest.approx(joints[1].stiffness, rel=0.01)
+    assert own['motor_inertia'] == pytest.approx(joints[1].motor_inertia, rel=0.01)
+    mass = _model().mass_matrix(pose)
+    assert row.mass_row[2] == pytest.approx(mass[1, 2], rel=0.05)   # M_23 too

@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         if pose is not None and getattr(args, 'plant', '') == 'coupled':
             from .coupled import CoupledFitError, from_run
             try:
-                ident.coupled = from_run(data, ident, config.joints)
+                ident.coupled = from_run(data, ident, config.joints)[0]
             except CoupledFitError as exc:
                 print(f'fj-identify: no multi-input fit: {exc}', file=sys.stderr)
         pose_truth = truth

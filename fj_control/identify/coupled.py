@@ -21,12 +21,13 @@ by ``1/|S_i|`` so every frequency counts alike) gives ``M_ij``, ``G_ij = dg_i/dq
 ``B_L,i`` with 95 % intervals from ``s^2 (A^T A)^-1``. ``M_ii`` is then the locked-joint
 load inertia at the pose, the quantity the gain schedule uses (``RobotModel.load_inertia``).
 
-The transmissions (``J_m``, ``B_m``, ``K``, ``D_s``, ``r``, Coulomb ``F_c``) come from
-outside the fit: axis ``i``'s from its own two-inertia fit of the same run, the other
-axes' from their own runs (or the config). Their errors enter ``Q_j`` only through the
-spring deflection ``S_j / K_j``, small below the motor-side frequency
-``sqrt(K_j / (r_j^2 J_m,j))``. Coulomb friction is taken out of each torque as
-``F_c sign(w_m)`` (central differences) before the transform.
+The other axes' transmissions (``J_m``, ``B_m``, ``K``, ``D_s``, ``r``, Coulomb ``F_c``)
+are given (their own runs, or the config); their errors enter ``Q_j`` through the spring
+deflection ``S_j / K_j``. Axis ``i``'s ``J_m``, ``K``, ``D_s`` are fitted as well
+(:func:`fit_link_row_own`, separable least squares started from the one-axis fit, which
+is biased on the coupled arm). Coulomb friction is taken out of each torque as
+``F_c sign(w_m)`` (central differences) before the transform: an approximation that, on
+the nearly still held axes, limits the accuracy (docs/identification.md).
 """
 from __future__ import annotations
 
@@ -172,12 +173,14 @@ def fit_link_row(data: dict, transmissions: Sequence[dict], index: int | None = 
 
 
 #: The excited axis's transmission terms the separable fit adjusts (as logs).
-OWN = ('motor_inertia', 'stiffness', 'spring_damping', 'motor_damping')
+#: ``B_m`` stays as given: the FRF in the band hardly sees it (the one-axis fit often ends
+#: on its bound), and a wild start there would pull the others.
+OWN = ('motor_inertia', 'stiffness', 'spring_damping')
 
 
 def fit_link_row_own(data: dict, transmissions: Sequence[dict],
                      band: tuple[float, float] | None = None) -> tuple[LinkRow, dict]:
-    """As :func:`fit_link_row`, with the excited axis's ``J_m``, ``K``, ``D_s``, ``B_m``
+    """As :func:`fit_link_row`, with the excited axis's ``J_m``, ``K``, ``D_s``
     fitted too (separable least squares: ``scipy.optimize.least_squares`` over their logs,
     the linear row solved inside; the line weights fixed at the start values, so that
     the fit cannot gain by shrinking ``S_i``). The one-axis fit's values are biased on the
@@ -200,7 +203,7 @@ def fit_link_row_own(data: dict, transmissions: Sequence[dict],
 
     # within a factor 3 of the start (the one-axis fit is biased, not wild)
     solution = least_squares(residual, start, bounds=(start - np.log(3), start + np.log(3)),
-                             method='trf')
+                             x_scale='jac', method='trf')
     own = with_own(solution.x)
     x, half, s2, _, _ = _solve(w, u, phi, own, i, period, scale)
     return _row(i, phi.shape[1], x, half, s2), own[i]
@@ -213,12 +216,15 @@ BAND_FACTOR = 1.0
 
 
 def from_run(data: dict, ident, joints: Sequence, band_factor: float = BAND_FACTOR
-             ) -> LinkRow:
-    """The link row of the excited axis from a run record: its transmission from its own
-    two-inertia fit ``ident`` (``analysis.Identification``), the other axes' from ``joints``
-    (the config, or their identified values)."""
+             ) -> tuple[LinkRow, dict]:
+    """The link row of the excited axis from a run record (:func:`fit_link_row_own`): its
+    transmission started from its own two-inertia fit ``ident``
+    (``analysis.Identification``: ``J_m``, ``K``, ``D_s``, Coulomb friction), ``B_m`` and
+    the other axes' from ``joints`` (the config, or their identified values); lines up to
+    ``band_factor`` times the identified resonance."""
     i = int(data['joint_index'])
     trans = [transmission(j) for j in joints]
-    trans[i].update({k: float(ident.values[k]) for k in TRANSMISSION if k in ident.values})
+    trans[i].update({k: float(ident.values[k]) for k in OWN + ('coulomb_friction',)
+                     if k in ident.values})
     f_r = float(ident.values['resonance_hz'])
-    return fit_link_row(data, trans, band=(0.0, band_factor * f_r))
+    return fit_link_row_own(data, trans, band=(0.0, band_factor * f_r))
