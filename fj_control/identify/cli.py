@@ -67,6 +67,10 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument('--record', type=Path, default=None, metavar='FILE.mcap',
                        help='record /fj/*, /diagnostics and /clock of the run to this MCAP '
                             'file (another name: a rosbag2 folder)')
+        if name == 'ros':
+            s.add_argument('--watchdog-s', type=float, default=2.0,
+                           help='abort after this long without an encoder message [s, steady '
+                                'time]; a lockstep plant on a loaded machine may need more')
         if name in ('sim', 'can'):
             s.add_argument('--true-params', type=Path, required=True)
         if name == 'sim':
@@ -118,7 +122,8 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
     file of the run's topics (fj_control.recording)."""
     if args.command == 'ros':
         from .runner import run_ros
-        return run_ros(config, settings, offset=None, record=record)
+        return run_ros(config, settings, offset=None, watchdog_s=args.watchdog_s,
+                       record=record)
     if args.command == 'can':
         from .can_runner import run_can
         return run_can(true_robot, config, settings, record=record)
@@ -177,6 +182,9 @@ def main(argv: list[str] | None = None) -> int:
         except RefusedError as exc:
             print(f'fj-identify: refused: {exc}', file=sys.stderr)
             return 3
+        except RuntimeError as exc:      # no encoders, a run that never ends
+            print(f'fj-identify: {exc}', file=sys.stderr)
+            return 4
         data = run.arrays()
         tag = f'{args.joint}' + (f'_pose{len(idents)}' if pose is not None else '')
         np.savez_compressed(out / f'run_{tag}.npz', **data)
@@ -188,6 +196,12 @@ def main(argv: list[str] | None = None) -> int:
         except FitError as exc:
             print(f'fj-identify: no fit: {exc}', file=sys.stderr)
             return 5
+        if pose is not None and getattr(args, 'plant', '') == 'coupled':
+            from .coupled import CoupledFitError, from_run
+            try:
+                ident.coupled = from_run(data, ident, config.joints)[0]
+            except CoupledFitError as exc:
+                print(f'fj-identify: no multi-input fit: {exc}', file=sys.stderr)
         pose_truth = truth
         if pose is not None and args.command == 'sim' and args.plant == 'coupled':
             from .pose import model_inertia
