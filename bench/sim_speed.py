@@ -20,6 +20,7 @@ import cProfile
 import io
 import pstats
 import time
+from pathlib import Path
 
 from fj_control.experiments import grid as ex
 from fj_control.core.params import RobotConfig, load_robot
@@ -31,6 +32,8 @@ from fj_plant_sim.joint_plant import JointPlant
 
 from .core_step import make_controller, sine_inputs
 from .reference_step import previous_controller_step, previous_plant_step
+
+ROOT_DIR = Path(__file__).resolve().parent.parent   # stripped from profile paths
 
 
 def _loop(ctrl_step, plant_step, plant, inputs) -> float:
@@ -85,7 +88,7 @@ def profile(robot: RobotConfig | None = None, seconds: float = 1.0, top: int = 8
     lines = [line for line in stream.getvalue().splitlines() if line.strip()]
     start = next(i for i, line in enumerate(lines) if line.lstrip().startswith('ncalls'))
     head = [line for line in lines[:start] if 'function calls' in line]
-    return '\n'.join(head + lines[start:start + top + 1]).replace('/work/main/', '')
+    return '\n'.join(head + lines[start:start + top + 1]).replace(str(ROOT_DIR) + '/', '')
 
 
 def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:

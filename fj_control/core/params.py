@@ -262,8 +262,8 @@ def robot_from_parameters(params: Mapping[str, Any]) -> RobotConfig:
 def load_robot(path: str | Path | None = None, node: str | None = None) -> RobotConfig:
     """Load a robot from ROS 2 parameter YAML (``node: ros__parameters: ...``).
 
-    With no path, ``config/robot.yaml`` (the reference robot of
-    ``robot-axis-data.md``). With no node name, the first node in the file.
+    With no path, ``config/robot.yaml`` (the reference robot, sources in
+    ``docs/robot_model.md``). With no node name, the first node in the file.
     """
     path = Path(path) if path else CONFIG_DIR / 'robot.yaml'
     with open(path, encoding='utf-8') as stream:
