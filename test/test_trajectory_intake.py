@@ -162,6 +162,10 @@ def test_controller_with_a_process_intake_accepts_and_rejects_as_in_process(ros)
         probe.trajectory.publish(home)
         drive.tick(k * MS)
         k += 1
+    for k in range(k, k + 200):           # copies still in flight arrive and are applied
+        drive.tick(k * MS)
+    k += 1
+    ros.spin_until(lambda: ctrl.preparation_idle, 'the worker')
     ros.spin_until(lambda: ctrl.servo.reference.pending or ctrl.servo.reference.active,
                    'the trajectory')
     for k in range(k, k + 700):
