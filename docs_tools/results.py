@@ -264,6 +264,22 @@ def tables_in(text: str) -> list[str]:
     return re.findall(r'^<!-- results:([\w-]+)', text, re.M)
 
 
+def same_cell(have: str, want: str) -> bool:
+    """Equal cells, or numbers printed to the same decimals that differ by at most one unit
+    of the last one: a value on a rounding boundary (0.9375 printed to 3 decimals) prints
+    as either neighbour when the last bits of a run differ."""
+    if have == want:
+        return True
+    try:
+        a, b = float(have), float(want)
+    except ValueError:
+        return False
+    decimals = [len(c.split('.')[1]) if '.' in c else 0 for c in (have, want)]
+    if decimals[0] != decimals[1]:
+        return False
+    return abs(a - b) <= 1.000001 * 10.0 ** -decimals[0]
+
+
 def mismatches(text: str, tables: dict[str, dict[str, Cells]]) -> list[str]:
     """'table/key/column: file X, results Y' for every rendered cell that differs; the
     tables of ``tables`` that the text does not hold are skipped."""
@@ -280,7 +296,7 @@ def mismatches(text: str, tables: dict[str, dict[str, Cells]]) -> list[str]:
                 problems.append(f'{name}/{key}: {len(doc[key])} cells in the file, {len(cells)} rendered')
                 continue
             for i, (have, want) in enumerate(zip(doc[key], cells)):
-                if want is not None and have != want:
+                if want is not None and not same_cell(have, want):
                     problems.append(f'{name}/{key}/column {i + 2}: file {have!r}, results {want!r}')
     return problems
 

@@ -160,3 +160,10 @@ def test_the_readme_is_a_front_door_of_at_most_12000_characters():
     assert len(text) <= 12_000, len(text)
     assert text.lstrip().startswith('#') and '`make demo`' in text and '`make test`' in text
     assert '../shared' not in text and 'robot-axis-data' not in text
+
+
+def test_a_cell_on_a_rounding_boundary_may_print_as_either_neighbour():
+    assert doc.same_cell('0.937', '0.938') and doc.same_cell('0.938', '0.937')
+    assert doc.same_cell('14.3', '14.3') and doc.same_cell('-0.2', '-0.1')
+    assert not doc.same_cell('0.937', '0.939') and not doc.same_cell('14.307', '14.999')
+    assert not doc.same_cell('0.94', '0.937') and not doc.same_cell('37 %', '38 %')
