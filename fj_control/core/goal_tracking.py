@@ -32,6 +32,7 @@ numbers so that the core needs no message package (test_goal_tracking.py compare
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Mapping, Optional, Sequence
 
@@ -230,6 +231,34 @@ def goal_points(times, positions, velocities=(), accelerations=()) -> Trajectory
                             table(accelerations, 'accelerations'))
 
 
+def goal_points_flat(times_ns, fields) -> TrajectoryPoints:
+    """:func:`goal_points` from flat arrays, in O(1) Python steps (no loop over points).
+
+    ``times_ns`` (m,) int64 [ns]; ``fields`` three ``(lengths, values)`` pairs (positions,
+    velocities, accelerations): ``lengths`` (m,) the size of each point's array and
+    ``values`` their concatenation. Same results and reasons as :func:`goal_points`.
+    """
+    times_ns = np.asarray(times_ns, dtype=np.int64)
+    m = len(times_ns)
+
+    def table(lengths, values, name):
+        lengths = np.asarray(lengths, dtype=np.int64)
+        if not lengths.any():
+            return None
+        if not lengths.all():
+            raise GoalRejected(INVALID_GOAL, f'{name} given for some points but not all')
+        width = int(lengths[0])
+        if np.any(lengths != width) or len(values) != m * width:
+            raise GoalRejected(INVALID_GOAL, f'{name}: points of different lengths')
+        return np.array(values, dtype=float).reshape(m, width)
+    (p_len, p_val), (v_len, v_val), (a_len, a_val) = fields
+    position_table = table(p_len, p_val, 'positions')
+    return TrajectoryPoints(times_ns / 1e9,
+                            np.zeros((m, 0)) if position_table is None else position_table,
+                            table(v_len, v_val, 'velocities'),
+                            table(a_len, a_val, 'accelerations'))
+
+
 def validate_goal(joints: Sequence[str], goal_joints: Sequence[str], points: TrajectoryPoints,
                   *, start_time: float, now: float, allow_partial_joints: bool = False,
                   allow_nonzero_velocity_at_end: bool = False, position_limits=None,
@@ -245,7 +274,8 @@ def validate_goal(joints: Sequence[str], goal_joints: Sequence[str], points: Tra
     if not goal_joints:
         raise GoalRejected(INVALID_JOINTS, 'the goal names no joints')
     if len(set(goal_joints)) != len(goal_joints):
-        duplicates = sorted({j for j in goal_joints if list(goal_joints).count(j) > 1})
+        counts = Counter(goal_joints)                       # O(n), not list.count: O(n^2)
+        duplicates = sorted(j for j, c in counts.items() if c > 1)
         raise GoalRejected(INVALID_JOINTS, f'joints named more than once: {duplicates}')
     unknown = [j for j in goal_joints if j not in joints]
     if unknown:

@@ -134,9 +134,10 @@ class ControllerNode(Node):
             raise ValueError(f"parameter 'infeasible' must be one of {list(INFEASIBLE)}, got "
                              f'{self._infeasible!r}')
         intake = self.declare_parameter('trajectory_intake', 'thread', descriptor(
-            'who takes trajectory messages off DDS: "process" (a child process, so an 18 MB '
-            'message never holds this interpreter: docs/safety.md; config/controller.yaml) '
-            'or "thread" (this node\'s executor; one-process harnesses and tests)',
+            'who takes trajectory messages and FollowJointTrajectory goals off DDS: '
+            '"process" (a child process, so an 18 MB message never holds this interpreter: '
+            'docs/safety.md; config/controller.yaml) or "thread" (this node\'s executor; '
+            'one-process harnesses and tests)',
             read_only=True, constraints=f'one of {list(INTAKES)}')).value
         if intake not in INTAKES:
             raise ValueError(f"parameter 'trajectory_intake' must be one of {list(INTAKES)}, "
@@ -192,7 +193,9 @@ class ControllerNode(Node):
                 f'{self.get_name()}_trajectory_intake', self._max_bytes, qos.TRAJECTORY.depth,
                 on_trajectory=self._intake_trajectory,
                 on_too_large=lambda size: self._intake_rejections.append(size),
-                on_event=self._intake_event)
+                on_event=self._intake_event,
+                action_name=f'{self.get_fully_qualified_name()}/follow_joint_trajectory',
+                max_points=self._max_points)
             self.trajectory_intake.start()
         self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
                                  qos.LATCHED_READER)

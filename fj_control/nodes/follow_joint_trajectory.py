@@ -36,6 +36,7 @@ with ``INVALID_GOAL``; JTC would start it part-way.
 """
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -52,6 +53,7 @@ from fj_control.core.preparation import PreparationWorker
 from fj_control.core.servo import NS_PER_S, prepare_points
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes import descriptor
+from fj_control.nodes.goal_wire import MAX_GOAL_ENTRIES, decode_goal, encode_goal
 
 ACTION_NAME = '~/follow_joint_trajectory'
 #: Steady-time period [s] of the timer that hands prepared goals over while no tick comes.
@@ -64,10 +66,6 @@ CODE_NAMES = {gt.SUCCESSFUL: 'successful', gt.INVALID_GOAL: 'invalid_goal',
               gt.OLD_HEADER_TIMESTAMP: 'old_header_timestamp',
               gt.PATH_TOLERANCE_VIOLATED: 'path_tolerance_violated',
               gt.GOAL_TOLERANCE_VIOLATED: 'goal_tolerance_violated'}
-
-
-def _duration_s(duration) -> float:
-    return (int(duration.sec) * NS_PER_S + int(duration.nanosec)) / NS_PER_S
 
 
 @dataclass
@@ -156,10 +154,14 @@ class FollowJointTrajectoryServer:
         self.counters = new_counters()
         self._worker = PreparationWorker(self._prepare, lambda message: (None, 'unused'),
                                          lambda: None)
-        self._server = ActionServer(node, FollowJointTrajectory, ACTION_NAME,
-                                    execute_callback=self._execute,
-                                    goal_callback=lambda request: GoalResponse.ACCEPT,
-                                    cancel_callback=self._on_cancel)
+        intake = getattr(node, 'trajectory_intake', None)
+        self._remote = intake if intake is not None and intake.action_name else None
+        self._server = None
+        if self._remote is None:               # trajectory_intake: thread
+            self._server = ActionServer(node, FollowJointTrajectory, ACTION_NAME,
+                                        execute_callback=self._execute,
+                                        goal_callback=lambda request: GoalResponse.ACCEPT,
+                                        cancel_callback=self._on_cancel)
         node.create_timer(HANDOVER_PERIOD, self._on_timer,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._feedback = FollowJointTrajectory.Feedback(joint_names=list(self.joints))
@@ -175,6 +177,26 @@ class FollowJointTrajectoryServer:
         if reason:
             self._finish(goal, 'abort', gt.INVALID_GOAL, f'goal not queued: {reason}')
         return await goal.future
+
+    def _take_remote(self) -> None:
+        """Goals and cancels the intake child forwarded (``trajectory_intake: process``)."""
+        inbox = self._remote.goal_inbox
+        while inbox:
+            kind, goal_id, payload = inbox.popleft()
+            if kind == 'goal':
+                handle = RemoteGoalHandle(self._remote, goal_id)
+                goal = _Goal(handle, RemoteResult(handle))
+                self.counters['goals_received'] += 1
+                self._waiting.append(goal)
+                reason = self._worker.submit_trajectory(_GoalJob(goal, payload), 0)
+                if reason:
+                    self._finish(goal, 'abort', gt.INVALID_GOAL, f'goal not queued: {reason}')
+                continue
+            goal = next((g for g in [self._goal] + self._waiting if g is not None
+                         and getattr(g.handle, 'goal_id', None) == goal_id), None)
+            if goal is not None and not goal.done:
+                goal.handle.is_cancel_requested = True
+                self._on_cancel(goal.handle)
 
     def _on_cancel(self, handle) -> CancelResponse:
         goal = self._find(handle)
@@ -208,38 +230,22 @@ class FollowJointTrajectoryServer:
                              f'not prepared: {type(exc).__name__}: {exc}'), ''
 
     def _prepare_goal(self, job: _GoalJob) -> _Prepared:
-        request = job.request
-        trajectory = request.trajectory
-        names = list(trajectory.joint_names)
-        if len(trajectory.points) > self.node._max_points:
-            raise gt.GoalRejected(gt.INVALID_GOAL, f'{len(trajectory.points)} points, more '
-                                  f'than max_trajectory_points {self.node._max_points}')
-        if request.component_path_tolerance or request.component_goal_tolerance:
-            raise gt.GoalRejected(gt.INVALID_GOAL, 'component tolerances (multi-DOF joints) '
-                                  'are not supported')
-        times_ns = np.array([int(q.time_from_start.sec) * NS_PER_S
-                             + int(q.time_from_start.nanosec) for q in trajectory.points],
-                            dtype=np.int64)
-        points = gt.goal_points(times_ns / NS_PER_S, [q.positions for q in trajectory.points],
-                                [q.velocities for q in trajectory.points],
-                                [q.accelerations for q in trajectory.points])
-        start_ns = int(trajectory.header.stamp.sec) * NS_PER_S + int(
-            trajectory.header.stamp.nanosec)
+        max_points = self.node._max_points
+        payload = job.request
+        if not isinstance(payload, (bytes, bytearray, memoryview, mmap.mmap)):
+            payload = encode_goal(payload, max_points, MAX_GOAL_ENTRIES)   # in process
+        fields = decode_goal(payload, max_points, MAX_GOAL_ENTRIES)
+        points, start_ns = fields.points, fields.stamp_ns
         last_tick = self.servo.reference.last_tick_ns
         now_ns = last_tick if last_tick is not None else self.node.get_clock().now().nanoseconds
         index = gt.validate_goal(
-            self.joints, names, points, start_time=start_ns / NS_PER_S, now=now_ns / NS_PER_S,
-            allow_partial_joints=self.allow_partial,
+            self.joints, fields.names, points, start_time=start_ns / NS_PER_S,
+            now=now_ns / NS_PER_S, allow_partial_joints=self.allow_partial,
             allow_nonzero_velocity_at_end=self.allow_nonzero_end,
             position_limits=self._position_limits, max_velocity=self._max_velocity,
-            multi_dof_joints=list(request.multi_dof_trajectory.joint_names))
-        tolerances = gt.goal_tolerances(
-            self.defaults, self.joints,
-            [gt.JointToleranceRequest(t.name, t.position, t.velocity, t.acceleration)
-             for t in request.path_tolerance],
-            [gt.JointToleranceRequest(t.name, t.position, t.velocity, t.acceleration)
-             for t in request.goal_tolerance],
-            _duration_s(request.goal_time_tolerance))
+            multi_dof_joints=list(fields.multi_dof_names))
+        tolerances = gt.goal_tolerances(self.defaults, self.joints, fields.path_tolerance,
+                                        fields.goal_tolerance, fields.goal_time_tolerance)
         start = self.servo.reference.predict_start(start_ns)        # a snapshot
         points = self._full(points, index, start)
         note = ''
@@ -305,6 +311,8 @@ class FollowJointTrajectoryServer:
     def _on_timer(self) -> None:
         """Steady timer: hand-over while no tick comes; a fault or a finished stop ends the
         active goal even without ticks (a tripped watchdog means none come)."""
+        if self._remote is not None and self._remote.goal_inbox:
+            self._take_remote()
         self._take()
         goal = self._goal
         if goal is None or goal.done:
@@ -423,6 +431,8 @@ class FollowJointTrajectoryServer:
                     error_code=gt.INVALID_GOAL, error_string=f'internal error: {exc}'))
 
     def _on_tick(self, out) -> None:
+        if self._remote is not None and self._remote.goal_inbox:
+            self._take_remote()
         if self._worker.has_results:
             self._take()
         goal = self._goal
@@ -503,8 +513,9 @@ class FollowJointTrajectoryServer:
 
     @property
     def idle(self) -> bool:
-        """Nothing in or out of the preparation worker (tests wait for this)."""
-        return self._worker.idle
+        """Nothing in or out of the preparation worker, and no goal from the intake child
+        waiting to be taken (tests wait for this)."""
+        return self._worker.idle and (self._remote is None or not self._remote.goal_inbox)
 
     def stop(self) -> None:
         self._worker.stop()
@@ -517,6 +528,44 @@ class FollowJointTrajectoryServer:
         if self._server is not None:
             self._server.destroy()
             self._server = None
+
+
+class RemoteGoalHandle:
+    """A goal held by the intake child's action server, as this server sees it: the
+    ``ServerGoalHandle`` calls it makes become frames to the child."""
+
+    def __init__(self, intake, goal_id: bytes):
+        self.intake, self.goal_id = intake, goal_id
+        self.is_cancel_requested = False        # set when the child forwards a cancel
+        self.is_active = True
+        self.how = b'A'
+
+    def publish_feedback(self, feedback) -> None:
+        from rclpy.serialization import serialize_message
+        self.intake.send_feedback(self.goal_id, serialize_message(feedback))
+
+    def _end(self, how: bytes) -> None:
+        self.how, self.is_active = how, False
+
+    def succeed(self) -> None:
+        self._end(b'S')
+
+    def abort(self) -> None:
+        self._end(b'A')
+
+    def canceled(self) -> None:
+        self._end(b'C')
+
+
+class RemoteResult:
+    """The result future of a ``RemoteGoalHandle``: setting it sends the goal's end."""
+
+    def __init__(self, handle: RemoteGoalHandle):
+        self.handle = handle
+
+    def set_result(self, result) -> None:
+        self.handle.intake.send_end(self.handle.goal_id, self.handle.how,
+                                    result.error_code, result.error_string)
 
 
 def new_counters() -> dict:

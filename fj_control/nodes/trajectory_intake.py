@@ -17,6 +17,16 @@ little-endian), then ``length`` payload bytes. Kinds: ``R`` ready (the subscript
 payload = the child's pid as text), ``T`` a trajectory (payload = its CDR bytes), ``L`` too
 large (payload = its size as uint64; nothing else is forwarded).
 
+FollowJointTrajectory (with ``action_name``): the child also hosts the controller's action
+server, so that rclpy's typed take of a goal (31 us per point) happens here, not in the
+tick's process. Every goal is accepted (as in process, ``nodes/follow_joint_trajectory.py``)
+and forwarded as ``G`` (payload = the 16-byte goal id, then ``goal_wire.encode_goal``'s
+bytes); a cancel request of a goal still running is accepted and forwarded as ``C`` (the
+goal id). The parent answers on the child's stdin with frames of the same header: ``F``
+feedback (goal id, then the serialized ``FollowJointTrajectory.Feedback``) and ``E`` the
+end (goal id, how ``S``/``A``/``C`` = succeeded/aborted/canceled, int32 error code, then the
+error string in UTF-8), which the child turns into the goal's state and result.
+
 Life cycle: the child exits when its stdin reaches EOF (the parent closed it or died,
 SIGKILL included), ignores SIGINT (a terminal's Ctrl-C reaches the whole process group; the
 parent decides), and is restarted by the parent, after ``restart_delay``, if it dies.
@@ -26,16 +36,25 @@ from __future__ import annotations
 import argparse
 import mmap
 import os
+import queue
 import signal
 import struct
 import subprocess
 import sys
 import threading
+from collections import deque
 from typing import Callable
 
 HEADER = struct.Struct('<cQ')
 READY, TRAJECTORY, TOO_LARGE = b'R', b'T', b'L'
+GOAL, CANCEL, FEEDBACK, END = b'G', b'C', b'F', b'E'
 SIZE = struct.Struct('<Q')
+END_HEAD = struct.Struct('<16sci')            # goal id, how, error code
+GOAL_ID_SIZE = 16
+#: Frames queued to the child beyond which feedback is dropped (ends are always queued).
+MAX_QUEUED_TO_CHILD = 200
+#: Longest clean exit of the child at EOF on its stdin [s] before it exits hard.
+EXIT_GRACE = 2.0
 
 
 def _write_all(fd: int, data) -> None:
@@ -68,8 +87,14 @@ class TrajectoryIntake:
 
     def __init__(self, topic: str, node_name: str, max_bytes: int, depth: int,
                  on_trajectory: Callable, on_too_large: Callable, on_event: Callable,
-                 restart_delay: float = 1.0, env: dict | None = None):
+                 restart_delay: float = 1.0, env: dict | None = None,
+                 action_name: str | None = None, max_points: int = 0):
         self.topic, self.node_name = topic, node_name
+        self.action_name, self.max_points = action_name, int(max_points)
+        #: ('goal', goal id, payload) and ('cancel', goal id, None) from the child, in order;
+        #: the controller's executor thread drains it (nodes/follow_joint_trajectory.py).
+        self.goal_inbox: deque = deque()
+        self._to_child: queue.Queue = queue.Queue()
         self.max_bytes, self.depth = int(max_bytes), int(depth)
         self._on_trajectory, self._on_too_large = on_trajectory, on_too_large
         self._on_event = on_event
@@ -80,10 +105,48 @@ class TrajectoryIntake:
         self.ready = threading.Event()
         self.pid = 0
         self.counters = dict(intake_starts=0, intake_deaths=0, intake_forwarded=0)
+        if action_name:
+            self.counters.update(intake_goals=0, intake_feedback_dropped=0)
         self._thread = threading.Thread(target=self._run, name='fj-intake', daemon=True)
+        self._writer = threading.Thread(target=self._write_to_child, name='fj-intake-out',
+                                        daemon=True)
 
     def start(self) -> None:
         self._thread.start()
+        if self.action_name:
+            self._writer.start()
+
+    # --- to the child (any thread; never blocks) ---------------------------------------
+
+    def send_feedback(self, goal_id: bytes, feedback_cdr: bytes) -> None:
+        """Queue a goal's feedback (dropped, and counted, while the queue is long)."""
+        if self._to_child.qsize() >= MAX_QUEUED_TO_CHILD:
+            self.counters['intake_feedback_dropped'] += 1
+            return
+        self._to_child.put((FEEDBACK, bytes(goal_id) + bytes(feedback_cdr)))
+
+    def send_end(self, goal_id: bytes, how: bytes, code: int, message: str) -> None:
+        """Queue a goal's end: ``how`` b'S' | b'A' | b'C', its error code and string."""
+        self._to_child.put((END, END_HEAD.pack(bytes(goal_id), how, int(code))
+                            + message.encode('utf-8', errors='replace')))
+
+    def _write_to_child(self) -> None:
+        """Writer thread: frames to the current child's stdin (a dead child's are lost:
+        the goals it held are gone with its action server)."""
+        while True:
+            item = self._to_child.get()
+            if item is None:
+                return
+            kind, payload = item
+            process = self._process
+            if process is None or process.stdin is None:
+                continue
+            try:
+                fd = process.stdin.fileno()
+                _write_all(fd, HEADER.pack(kind, len(payload)))
+                _write_all(fd, payload)
+            except (OSError, ValueError):
+                pass
 
     @property
     def alive(self) -> bool:
@@ -94,6 +157,8 @@ class TrajectoryIntake:
         cmd = [sys.executable, '-m', 'fj_control.nodes.trajectory_intake', '--topic',
                self.topic, '--node-name', self.node_name, '--max-bytes', str(self.max_bytes),
                '--depth', str(self.depth), '--fd', str(write_fd)]
+        if self.action_name:
+            cmd += ['--action', self.action_name, '--max-points', str(self.max_points)]
         try:
             self._process = subprocess.Popen(cmd, stdin=subprocess.PIPE, pass_fds=(write_fd,),
                                              env=self._env)
@@ -147,15 +212,24 @@ class TrajectoryIntake:
                 self._on_trajectory(payload, length)
             elif kind == TOO_LARGE:
                 self._on_too_large(SIZE.unpack(bytes(payload))[0])
+            elif kind == GOAL:
+                self.counters['intake_goals'] += 1
+                self.goal_inbox.append(('goal', bytes(payload[:GOAL_ID_SIZE]),
+                                        memoryview(payload)[GOAL_ID_SIZE:]))
+            elif kind == CANCEL:
+                self.goal_inbox.append(('cancel', bytes(payload), None))
             elif kind == READY:
                 self.pid = int(bytes(payload))
                 self.ready.set()
                 self._event(f'trajectory intake process {self.pid} subscribed to '
                                f'{self.topic}', 'info')
 
-    def stop(self, timeout: float = 2.0) -> None:
+    def stop(self, timeout: float = EXIT_GRACE + 1.0) -> None:
         """Close the child's stdin (it exits), then wait, then kill."""
         self._stop.set()
+        self._to_child.put(None)
+        if self._writer.is_alive():       # its last write, before the fd is closed
+            self._writer.join(0.5)
         process = self._process
         if process is None:
             return
@@ -172,6 +246,94 @@ class TrajectoryIntake:
 
 
 # --- the child process ------------------------------------------------------------------
+
+
+def _read_frame(stream):
+    """(kind, payload) from a binary stream, or None at EOF."""
+    header = stream.read(HEADER.size)
+    if len(header) < HEADER.size:
+        return None
+    kind, length = HEADER.unpack(header)
+    payload = stream.read(length)
+    return None if len(payload) < length else (kind, payload)
+
+
+class _ChildActionServer:
+    """The child's FollowJointTrajectory server: goals out as ``G`` frames, cancels as
+    ``C``; the parent's ``F``/``E`` frames (read by the stdin thread) are applied on the
+    executor thread through a guard condition."""
+
+    def __init__(self, node, name: str, send: Callable, max_points: int):
+        from rclpy.action import ActionServer, CancelResponse, GoalResponse
+        from control_msgs.action import FollowJointTrajectory
+        from fj_control.nodes.goal_wire import MAX_GOAL_ENTRIES
+        self._types = FollowJointTrajectory
+        self._cancel_response = CancelResponse
+        self._send, self._max_points, self._max_entries = send, max_points, MAX_GOAL_ENTRIES
+        self._goals: dict = {}                    # goal id -> (handle, rclpy Future)
+        self._inbox: deque = deque()
+        self._wake = node.create_guard_condition(self._apply)
+        self._server = ActionServer(node, FollowJointTrajectory, name,
+                                    execute_callback=self._execute,
+                                    goal_callback=lambda request: GoalResponse.ACCEPT,
+                                    cancel_callback=self._on_cancel)
+
+    async def _execute(self, handle):
+        from rclpy.task import Future
+        from fj_control.nodes.goal_wire import encode_goal
+        goal_id = bytes(handle.goal_id.uuid)
+        future = Future()
+        self._goals[goal_id] = (handle, future)
+        try:
+            payload = encode_goal(handle.request, self._max_points, self._max_entries)
+        except Exception as exc:  # noqa: BLE001 - a goal the encoder cannot read
+            self._goals.pop(goal_id, None)
+            handle.abort()
+            return self._types.Result(error_code=-1, error_string=f'goal not readable: '
+                                      f'{type(exc).__name__}: {exc}')
+        self._send(GOAL, goal_id + payload)
+        return await future
+
+    def _on_cancel(self, handle):
+        goal_id = bytes(handle.goal_id.uuid)
+        if goal_id not in self._goals:
+            return self._cancel_response.REJECT
+        self._send(CANCEL, goal_id)
+        return self._cancel_response.ACCEPT
+
+    def destroy(self) -> None:
+        self._server.destroy()
+
+    def deliver(self, kind: bytes, payload: bytes) -> None:
+        """Stdin thread: a parent frame, applied on the executor thread."""
+        self._inbox.append((kind, payload))
+        self._wake.trigger()
+
+    def _apply(self) -> None:
+        from rclpy.serialization import deserialize_message
+        while self._inbox:
+            kind, payload = self._inbox.popleft()
+            goal_id = payload[:GOAL_ID_SIZE]
+            entry = self._goals.get(goal_id)
+            if entry is None:                    # a goal of an earlier child, or ended
+                continue
+            handle, future = entry
+            if kind == FEEDBACK:
+                if handle.is_active:
+                    handle.publish_feedback(deserialize_message(
+                        payload[GOAL_ID_SIZE:], self._types.Feedback))
+            elif kind == END:
+                _, how, code = END_HEAD.unpack_from(payload)
+                message = payload[END_HEAD.size:].decode('utf-8', errors='replace')
+                del self._goals[goal_id]
+                if handle.is_active:
+                    if how == b'S':
+                        handle.succeed()
+                    elif how == b'C' and handle.is_cancel_requested:
+                        handle.canceled()
+                    else:
+                        handle.abort()
+                future.set_result(self._types.Result(error_code=code, error_string=message))
 
 
 def _child(args: argparse.Namespace) -> int:
@@ -196,27 +358,50 @@ def _child(args: argparse.Namespace) -> int:
         else:
             send(TRAJECTORY, raw)
 
+    action: list = []                      # the action server, once it exists
+    leaving, wake = threading.Event(), []
+
     def watch_parent() -> None:
-        sys.stdin.buffer.read()           # returns at EOF: the parent closed it or died
-        os._exit(0)
+        """The parent's frames until EOF on stdin (the parent closed it or died): leave,
+        cleanly if that takes under ``EXIT_GRACE`` s (the endpoints leave the graph at
+        once; a killed participant stays discovered until its lease ends), else hard."""
+        stream = sys.stdin.buffer
+        while True:
+            frame = _read_frame(stream)
+            if frame is None:
+                break
+            if action and frame[0] in (FEEDBACK, END):
+                action[0].deliver(*frame)
+        leaving.set()
+        threading.Timer(EXIT_GRACE, os._exit, (0,)).start()
+        if wake:
+            wake[0].trigger()
 
     threading.Thread(target=watch_parent, daemon=True).start()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(args.node_name)
+    if args.action:
+        action.append(_ChildActionServer(node, args.action, send, args.max_points))
     profile = qos.TRAJECTORY
     if args.depth != profile.depth:
         from rclpy.qos import QoSProfile
         profile = QoSProfile(history=profile.history, depth=args.depth,
                              reliability=profile.reliability, durability=profile.durability)
     node.create_subscription(JointTrajectory, args.topic, on_message, profile, raw=True)
+    wake.append(node.create_guard_condition(lambda: None))
     send(READY, str(os.getpid()).encode())
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
-    except BrokenPipeError:
-        return 0
-    return 0
+        while not leaving.is_set():
+            executor.spin_once(timeout_sec=0.5)
+    except BrokenPipeError:               # the parent is gone: nobody to tell
+        pass
+    if action:
+        action[0].destroy()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    os._exit(0)
 
 
 def main(argv=None) -> int:
@@ -227,6 +412,10 @@ def main(argv=None) -> int:
     parser.add_argument('--max-bytes', type=int, required=True)
     parser.add_argument('--depth', type=int, default=100)
     parser.add_argument('--fd', type=int, required=True)
+    parser.add_argument('--action', default='',
+                        help='host this FollowJointTrajectory action server too')
+    parser.add_argument('--max-points', type=int, default=0,
+                        help='goals with more points are forwarded as their counts only')
     return _child(parser.parse_args(argv))
 
 
