@@ -14,8 +14,11 @@ and publishes, one after the other with quiet windows between:
 4. two oversized encoder messages on the controller's control-stream topic (a JointState
    of 2.3 million positions, 18 MB; one of a million names, 13 MB): dropped by validation,
    but taken and deserialized by the controller's own subscription first;
-5. the 100,000-point trajectory as a FollowJointTrajectory goal (rclpy's action server
-   takes and deserializes goals in the controller's process; rejected on its point count).
+5. the 100,000-point trajectory as a FollowJointTrajectory goal (with ``trajectory_intake:
+   thread`` rclpy's action server takes and deserializes it in the controller's process;
+   with ``process`` the intake child does; rejected on its point count, or accepted);
+6. two oversized gains messages on ``/fj/robust_gains`` (2 million values, 16 MB; 300,000
+   layout labels): taken by the controller (thread) or refused on their size by the child.
 
 Three controller runs (``CONFIGS``): the trajectories taken in the controller's executor
 (``trajectory_intake: thread``) with the default limit, and by the intake child process
@@ -69,7 +72,13 @@ def _messages(names: list[str]) -> dict[str, bytes]:
     from sensor_msgs.msg import JointState
     encoders = JointState(name=list(names), position=np.zeros(2_300_000).tolist())
     named = JointState(name=[names[0]] * 1_000_000, position=[0.0] * n)
-    return {'20000_names': serialize_message(many), '100000_points': serialize_message(big),
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    gains = Float64MultiArray(data=np.zeros(2_000_000).tolist())
+    labelled = Float64MultiArray(data=[0.0] * n)
+    labelled.layout.dim = [MultiArrayDimension(label='axis1', size=1, stride=1)] * 300_000
+    return {'gains_2000000_values': serialize_message(gains),
+            'gains_300000_labels': serialize_message(labelled),
+            '20000_names': serialize_message(many), '100000_points': serialize_message(big),
             'encoders_2300000_positions': serialize_message(encoders),
             'encoders_1000000_names': serialize_message(named),
             'action_goal_100000_points': serialize_message(big)}
@@ -79,13 +88,15 @@ def _messages(names: list[str]) -> dict[str, bytes]:
 #: control-stream subscription, which no child process can take for it)
 TOPIC_OF = {'20000_names': 'trajectory', '100000_points': 'trajectory',
             'encoders_2300000_positions': 'encoders', 'encoders_1000000_names': 'encoders',
-            'action_goal_100000_points': 'action'}
+            'action_goal_100000_points': 'action', 'gains_2000000_values': 'gains',
+            'gains_300000_labels': 'gains'}
 
 
 SENDER = """
 import sys, time
 import rclpy, rclpy.node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from fj_msgs_py import qos, topics
 files, quiet = sys.argv[1:-1], float(sys.argv[-1])
@@ -94,7 +105,8 @@ node = rclpy.node.Node('safety_gap_sender')
 pubs = {'trajectory': node.create_publisher(JointTrajectory, topics.JOINT_TRAJECTORY,
                                             qos.TRAJECTORY),
         'encoders': node.create_publisher(JointState, topics.MOTOR_ENCODERS,
-                                          qos.CONTROL_STREAM)}
+                                          qos.CONTROL_STREAM),
+        'gains': node.create_publisher(Float64MultiArray, topics.ROBUST_GAINS, qos.LATCHED)}
 raw = [open(f.split('=')[1], 'rb').read() for f in files]
 while any(p.get_subscription_count() == 0 for p in pubs.values()):
     time.sleep(0.01)

@@ -57,9 +57,9 @@ def test_one_hostile_gains_message_is_rejected_and_the_loop_goes_on(ros, ratio):
     for k in range(2, 12):
         drive.tick(k * MS)
     assert ctrl.servo.counters['ticks'] == 11 and ctrl.servo.design_ratio.tolist() == [1, 1]
-    ctrl.publish_diagnostics()
-    ros.spin_until(lambda: probe.diagnostics, 'diagnostics')
-    assert _diag(probe, 'rejected_gains')[0] == '1'
+    ctrl.publish_diagnostics()     # (a periodic one sent before the rejection may come first)
+    ros.spin_until(lambda: probe.diagnostics and _diag(probe, 'rejected_gains')[0] == '1',
+                   'diagnostics counting the rejection')
 
 
 # --------------------------------------------------- finding 4 through ROS ---

@@ -201,3 +201,27 @@ def test_ticks_are_answered_while_a_100k_point_trajectory_arrives_through_the_ch
     assert published.is_set() and reference.active and reference.sampler.end_time == m * 1e-3
     assert during >= 20, during
     assert ctrl.servo.counters['ticks'] == k
+
+
+def test_gains_come_through_the_child_and_an_oversized_one_is_refused_on_its_size(ros):
+    """The child owns the gains subscription too: a valid message is decoded by the
+    worker and applied; a 2-million-value one is refused in the child on its size (the
+    controller never deserializes it) and counted; the gains in force stay."""
+    from std_msgs.msg import Float64MultiArray
+    from test_safety_nodes import gains
+    ctrl = _process_controller(ros, mode='robust')
+    probe = ros.add(Probe)
+    sender = ros.add(rclpy.node.Node, [], node_name='gains_sender')
+    publisher = sender.create_publisher(Float64MultiArray, topics.ROBUST_GAINS, qos.LATCHED)
+    ros.spin_until(lambda: publisher.get_subscription_count() > 0, 'matching')
+    publisher.publish(gains(ratio=(1.5, 1.0)))
+    ros.spin_until(lambda: ctrl.servo.gains is not None, 'the gains applied')
+    applied = ctrl.servo.gains
+    assert np.allclose(applied.inertia_ratio, [1.5, 1.0])
+    huge = gains(ratio=(2.0, 1.0))
+    huge.data = list(huge.data) + [0.0] * 2_000_000
+    publisher.publish(huge)
+    ros.spin_until(lambda: ctrl.counters['gains_too_large'] == 1, 'the refusal')
+    assert ctrl.servo.counters['rejected_gains'] == 1 and ctrl.servo.gains is applied
+    assert ctrl.trajectory_intake.counters['intake_gains'] == 1
+    Drive(ros, probe, ctrl).tick(1 * MS)          # the loop answers

@@ -32,6 +32,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -164,12 +165,14 @@ class ControllerNode(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.last_rejection = ''
         self.counters = dict(trajectories_too_large=0, trajectories_scaled=0,
-                             gains_rejected_early=0)
+                             gains_rejected_early=0, gains_too_large=0)
         self._feasibility_limits = feasibility.FeasibilityLimits.from_robot(
             self.robot, period=self.servo.period, torque_margin=0.9)
         # bytes a trajectory of max_trajectory_points may take: 4 float64 fields + counts +
         # time per point, names and header
         self._max_bytes = self._max_points * (32 * n + 24) + 64 * n + 4096
+        # a gains message: labels and a value per joint and field (a few hundred bytes)
+        self._max_gains_bytes = 65536 + 1024 * n
         self._worker_names = NameIndex(names)    # the worker's own (NameIndex caches)
         self._worker = PreparationWorker(self._prepare_trajectory, self._prepare_gains,
                                          lambda: None, gains_interval=gains_interval)
@@ -195,10 +198,15 @@ class ControllerNode(Node):
                 on_too_large=lambda size: self._intake_rejections.append(size),
                 on_event=self._intake_event,
                 action_name=f'{self.get_fully_qualified_name()}/follow_joint_trajectory',
-                max_points=self._max_points)
+                max_points=self._max_points,
+                gains_topic=self.resolve_topic_name(topics.ROBUST_GAINS),
+                max_gains_bytes=self._max_gains_bytes,
+                on_gains=self._worker.submit_gains,        # bytes: decoded in the worker
+                on_gains_too_large=lambda size: self._intake_rejections.append(('gains', size)))
             self.trajectory_intake.start()
-        self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
-                                 qos.LATCHED_READER)
+        if self.trajectory_intake is None:
+            self.create_subscription(Float64MultiArray, topics.ROBUST_GAINS, self._on_gains,
+                                     qos.LATCHED_READER)
         self.create_service(Trigger, topics.RESET_SERVICE, self._on_reset)
         self._watchdog_timer = None
         self._start_watchdog_timer()
@@ -341,7 +349,13 @@ class ControllerNode(Node):
         return (plan, parsed.start_time_ns, note), ''
 
     def _prepare_gains(self, msg: Float64MultiArray) -> tuple:
-        """Worker thread: validate the gains message and design what it needs."""
+        """Worker thread: validate the gains message (or its bytes, from the intake child:
+        at most ``_max_gains_bytes``) and design what it needs."""
+        if isinstance(msg, (bytes, bytearray)):
+            try:
+                msg = deserialize_message(bytes(msg), Float64MultiArray)
+            except Exception as exc:  # noqa: BLE001 - malformed bytes: a rejection
+                return None, f'gains message not readable: {type(exc).__name__}: {exc}'
         reason = validate_gains(msg, self._worker_names)
         if reason:
             return None, reason
@@ -361,6 +375,13 @@ class ControllerNode(Node):
             item = self._intake_rejections.popleft()
             if isinstance(item, int):
                 self._too_large(item)
+            elif isinstance(item, tuple):           # ('gains', size) from the intake child
+                self.servo.counters['rejected_gains'] += 1
+                self.counters['gains_too_large'] += 1
+                self.get_logger().warning(
+                    f'gains rejected: {item[1]} bytes, more than a gains message of '
+                    f'{self.servo.n} joints can take ({self._max_gains_bytes} bytes)',
+                    throttle_duration_sec=1.0)
             else:
                 self._rejected(item)
         for result in self._worker.take():

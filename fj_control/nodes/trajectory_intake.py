@@ -15,7 +15,9 @@ worker, exactly as the in-process subscription did.
 Wire format on the pipe, one frame per message: ``kind`` (1 byte) and ``length`` (uint64,
 little-endian), then ``length`` payload bytes. Kinds: ``R`` ready (the subscription exists,
 payload = the child's pid as text), ``T`` a trajectory (payload = its CDR bytes), ``L`` too
-large (payload = its size as uint64; nothing else is forwarded).
+large (payload = its size as uint64; nothing else is forwarded). With ``gains_topic`` the
+child owns the gains subscription as well: ``K`` a gains message (its CDR bytes, at most
+``max_gains_bytes``; a real one is a few hundred bytes), ``k`` one too large (its size).
 
 FollowJointTrajectory (with ``action_name``): the child also hosts the controller's action
 server, so that rclpy's typed take of a goal (31 us per point) happens here, not in the
@@ -48,6 +50,7 @@ from typing import Callable
 HEADER = struct.Struct('<cQ')
 READY, TRAJECTORY, TOO_LARGE = b'R', b'T', b'L'
 GOAL, CANCEL, FEEDBACK, END = b'G', b'C', b'F', b'E'
+GAINS, GAINS_TOO_LARGE = b'K', b'k'
 SIZE = struct.Struct('<Q')
 END_HEAD = struct.Struct('<16sci')            # goal id, how, error code
 GOAL_ID_SIZE = 16
@@ -88,8 +91,12 @@ class TrajectoryIntake:
     def __init__(self, topic: str, node_name: str, max_bytes: int, depth: int,
                  on_trajectory: Callable, on_too_large: Callable, on_event: Callable,
                  restart_delay: float = 1.0, env: dict | None = None,
-                 action_name: str | None = None, max_points: int = 0):
+                 action_name: str | None = None, max_points: int = 0,
+                 gains_topic: str | None = None, max_gains_bytes: int = 0,
+                 on_gains: Callable | None = None, on_gains_too_large: Callable | None = None):
         self.topic, self.node_name = topic, node_name
+        self.gains_topic, self.max_gains_bytes = gains_topic, int(max_gains_bytes)
+        self._on_gains, self._on_gains_too_large = on_gains, on_gains_too_large
         self.action_name, self.max_points = action_name, int(max_points)
         #: ('goal', goal id, payload) and ('cancel', goal id, None) from the child, in order;
         #: the controller's executor thread drains it (nodes/follow_joint_trajectory.py).
@@ -159,6 +166,9 @@ class TrajectoryIntake:
                '--depth', str(self.depth), '--fd', str(write_fd)]
         if self.action_name:
             cmd += ['--action', self.action_name, '--max-points', str(self.max_points)]
+        if self.gains_topic:
+            cmd += ['--gains-topic', self.gains_topic, '--max-gains-bytes',
+                    str(self.max_gains_bytes)]
         try:
             self._process = subprocess.Popen(cmd, stdin=subprocess.PIPE, pass_fds=(write_fd,),
                                              env=self._env)
@@ -218,6 +228,11 @@ class TrajectoryIntake:
                                         memoryview(payload)[GOAL_ID_SIZE:]))
             elif kind == CANCEL:
                 self.goal_inbox.append(('cancel', bytes(payload), None))
+            elif kind == GAINS:
+                self.counters['intake_gains'] = self.counters.get('intake_gains', 0) + 1
+                self._on_gains(bytes(payload))
+            elif kind == GAINS_TOO_LARGE:
+                self._on_gains_too_large(SIZE.unpack(bytes(payload))[0])
             elif kind == READY:
                 self.pid = int(bytes(payload))
                 self.ready.set()
@@ -358,6 +373,12 @@ def _child(args: argparse.Namespace) -> int:
         else:
             send(TRAJECTORY, raw)
 
+    def on_gains(raw: bytes) -> None:
+        if len(raw) > args.max_gains_bytes:
+            send(GAINS_TOO_LARGE, SIZE.pack(len(raw)))
+        else:
+            send(GAINS, raw)
+
     action: list = []                      # the action server, once it exists
     leaving, wake = threading.Event(), []
 
@@ -388,6 +409,10 @@ def _child(args: argparse.Namespace) -> int:
         profile = QoSProfile(history=profile.history, depth=args.depth,
                              reliability=profile.reliability, durability=profile.durability)
     node.create_subscription(JointTrajectory, args.topic, on_message, profile, raw=True)
+    if args.gains_topic:
+        from std_msgs.msg import Float64MultiArray
+        node.create_subscription(Float64MultiArray, args.gains_topic, on_gains,
+                                 qos.LATCHED_READER, raw=True)
     wake.append(node.create_guard_condition(lambda: None))
     send(READY, str(os.getpid()).encode())
     executor = SingleThreadedExecutor()
@@ -414,6 +439,10 @@ def main(argv=None) -> int:
     parser.add_argument('--fd', type=int, required=True)
     parser.add_argument('--action', default='',
                         help='host this FollowJointTrajectory action server too')
+    parser.add_argument('--gains-topic', default='',
+                        help='own this gains subscription too (forwarded as bytes)')
+    parser.add_argument('--max-gains-bytes', type=int, default=0,
+                        help='gains messages larger than this are refused with their size')
     parser.add_argument('--max-points', type=int, default=0,
                         help='goals with more points are forwarded as their counts only')
     return _child(parser.parse_args(argv))
