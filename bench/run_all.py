@@ -13,7 +13,8 @@ in the same run. The parts, each its own module:
 * ``sim_speed``: offline simulation speed, 6 joints, the batched sec. 4.1 grid, and the
   six-axis robot (coupled plant, gravity feedforward) with the cost of each part;
 * ``synthesis``: LMI solves, schedule builds, closed form, lookup;
-* ``safety_gap``: the longest torque gap while hostile trajectories arrive (issue 11).
+* ``safety_gap``: the longest torque gap while hostile trajectories, goals and gains arrive
+  (issue 11).
 
 ``python -m bench.run_all --ros-seconds 10`` shortens the real-time loop runs (60 s each
 by default).
@@ -200,7 +201,9 @@ def table(m: dict) -> str:
                      'not on the trajectory topic: oversized encoders '
                      f'{g.get("encoders_2300000_positions", float("nan")):.0f} / '
                      f'{g.get("encoders_1000000_names", float("nan")):.0f}, a 100,000-point '
-                     f'action goal {g.get("action_goal_100000_points", float("nan")):.0f}'))
+                     f'action goal {g.get("action_goal_100000_points", float("nan")):.0f}, '
+                     f'oversized gains {g.get("gains_2000000_values", float("nan")):.0f} / '
+                     f'{g.get("gains_300000_labels", float("nan")):.0f}'))
     for key, f in m['floor'].items():
         fifo = ', SCHED_FIFO 50 + gc.freeze' if f['realtime'] else ''
         rows.append((f'floor: bare 1 kHz timer, {f["processes"]} process(es){fifo} [ms late]',

@@ -218,7 +218,7 @@ def run(domain: int = 175, quiet_s: float = 3.0, raw: dict | None = None) -> dic
                 sender.stdin.write('go\n')
                 sender.stdin.flush()
                 sent = {}
-                stop = time.monotonic() + 2 * max(window.values()) + 30.0
+                stop = time.monotonic() + len(TOPIC_OF) * max(window.values()) + 30.0
                 while sender.poll() is None and time.monotonic() < stop:
                     executor.spin_once(timeout_sec=0.001)
                 for line in sender.stdout.read().splitlines():
