@@ -114,6 +114,8 @@ class TrajectoryIntake:
         self.counters = dict(intake_starts=0, intake_deaths=0, intake_forwarded=0)
         if action_name:
             self.counters.update(intake_goals=0, intake_feedback_dropped=0)
+        if gains_topic:
+            self.counters['intake_gains'] = 0
         self._thread = threading.Thread(target=self._run, name='fj-intake', daemon=True)
         self._writer = threading.Thread(target=self._write_to_child, name='fj-intake-out',
                                         daemon=True)
@@ -229,7 +231,7 @@ class TrajectoryIntake:
             elif kind == CANCEL:
                 self.goal_inbox.append(('cancel', bytes(payload), None))
             elif kind == GAINS:
-                self.counters['intake_gains'] = self.counters.get('intake_gains', 0) + 1
+                self.counters['intake_gains'] += 1
                 self._on_gains(bytes(payload))
             elif kind == GAINS_TOO_LARGE:
                 self._on_gains_too_large(SIZE.unpack(bytes(payload))[0])
