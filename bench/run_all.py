@@ -308,7 +308,7 @@ def headline(m: dict) -> dict:
         'can_bridge_cycle_us_median': m['can_cycle']['p50_us'],
     }
     for label, g in m.get('safety_gap', {}).items():
-        key = label.replace(' intake, limit ', '_').replace(' ', '_')
+        key = label.replace(' intake, limit ', '_').replace(',', '').replace(' ', '_')
         for window, value in g.items():
             if window != 'torques':
                 out[f'safety_gap_{key}_{window}_periods'] = value

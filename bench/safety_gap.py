@@ -20,9 +20,10 @@ and publishes, one after the other with quiet windows between:
 6. two oversized gains messages on ``/fj/robust_gains`` (2 million values, 16 MB; 300,000
    layout labels): taken by the controller (thread) or refused on their size by the child.
 
-Three controller runs (``CONFIGS``): the trajectories taken in the controller's executor
+Four controller runs (``CONFIGS``): the trajectories taken in the controller's executor
 (``trajectory_intake: thread``) with the default limit, and by the intake child process
-(``process``, the shipped configuration) with the default and the raised limit.
+(``process``, the shipped configuration) with the default and the raised limit, the last
+also with the real-time options (``REALTIME``) on the plant and the controller.
 
 The figure is the longest interval between two torque messages inside each window, in
 control periods (target: <= 5), beside the same figure for a quiet window (the machine's
@@ -145,7 +146,12 @@ rclpy.shutdown()
 #: (label, max_trajectory_points, trajectory_intake) of each controller run
 CONFIGS = (('thread intake, limit 50000', 50_000, 'thread'),
            ('process intake, limit 50000', 50_000, 'process'),
-           ('process intake, limit 200000', 200_000, 'process'))
+           ('process intake, limit 200000', 200_000, 'process'),
+           ('process intake, limit 200000, realtime', 200_000, 'process'))
+#: parameters of the plant and the controller in a ``realtime`` run (nodes/realtime.py):
+#: SCHED_FIFO 50 for the main thread (the tick; the intake child, started from another
+#: thread, and the preparation workers keep the normal policy) and gc.freeze after start-up
+REALTIME = ['realtime.fifo_priority:=50', 'realtime.gc_freeze:=true']
 
 
 def _longest_gap(arrivals, start: float, end: float) -> float:
@@ -189,11 +195,13 @@ def run(domain: int = 175, quiet_s: float = 3.0, raw: dict | None = None) -> dic
             window = {name: quiet_s for name in TOPIC_OF}
             window['100000_points'] = quiet_s + (6.0 if limit > 100_000 else 0.0)
             window['action_goal_100000_points'] = quiet_s + 6.0   # the sender builds it first
+            extra = REALTIME if label.endswith('realtime') else []
             plant = _start('fj_control.nodes.plant_node', [
-                'sim_mode:=realtime', 'plant_model:=decoupled'], domain)
+                'sim_mode:=realtime', 'plant_model:=decoupled'] + extra, domain)
             controller = _start('fj_control.nodes.controller_node', [
                 'mode:=conventional', 'watchdog_periods:=2000',
-                f'max_trajectory_points:={limit}', f'trajectory_intake:={intake}'], domain)
+                f'max_trajectory_points:={limit}', f'trajectory_intake:={intake}'] + extra,
+                domain)
             sender = subprocess.Popen([sys.executable, '-c', SENDER] + files + [
                 str(max(window.values()))], env=_env(domain), cwd=ROOT, text=True,
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE)
