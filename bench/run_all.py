@@ -225,9 +225,12 @@ def table(m: dict) -> str:
                      f'late x{r["late"] / max(fl["late"], 1):.1f}; p99 +'
                      f'{r["latency_ms"]["p99"] - fl["p99_ms"]:.2f} ms'))
     g = m['startup']
-    rows.append(('gain server start: Popen to first gains [s]', f'{g["store"]:.2f}',
-                 f'cache_file {g["cache_file"]:.2f}', f'cold (no cache) {g["cold"]:.2f}',
-                 'schedule store of the core (warm); target 1 s'))
+    rows.append(('gain server start: Popen to first gains, schedule cache warm [s]',
+                 f'{g["warm"]["first_gains_s"]:.2f}',
+                 f'node log: {g["warm"]["node_reported_s"]:.2f} s from its process start '
+                 f'({g["warm"]["source"]})',
+                 f'cold (empty cache, synthesis) {g["cold"]["first_gains_s"]:.2f}',
+                 f'cache_file {g["cache_file"]["first_gains_s"]:.2f}; target 1 s'))
     st, sl = m['floor_stalls'], m['floor_sleep']
     rows.append(('machine floor: vCPU stalls > 0.5 ms, both CPUs busy [per s]',
                  ', '.join(f'{x["gaps_over_0.5ms_per_s"]:.0f}' for x in st),
@@ -279,9 +282,11 @@ def headline(m: dict) -> dict:
         'schedule_build_6j_cold_s': m['synthesis']['schedule_build_6j_cold_s'],
         'gain_lookup_us_median': _med(m['synthesis']['lookup_us']),
         'schedule_store_hit_6j_s': m['synthesis']['schedule_store_hit_6j_s'],
-        'gain_server_first_gains_cold_s': m['startup']['cold'],
-        'gain_server_first_gains_store_s': m['startup']['store'],
-        'gain_server_first_gains_cache_file_s': m['startup']['cache_file'],
+        'gain_server_first_gains_cold_s': m['startup']['cold']['first_gains_s'],
+        'gain_server_first_gains_warm_s': m['startup']['warm']['first_gains_s'],
+        'gain_server_first_gains_warm_node_log_s': m['startup']['warm']['node_reported_s'],
+        'gain_server_warm_cache_hit': m['startup']['warm']['cache_hit'],
+        'gain_server_first_gains_cache_file_s': m['startup']['cache_file']['first_gains_s'],
         'floor_sleep_wakeups_over_0_5ms': m['floor_sleep']['over_0.5ms'],
         'floor_sleep_wakeups': m['floor_sleep']['periods'],
         'bench_wall_s': m['wall_s'],
@@ -467,9 +472,12 @@ def analysis_floor(m: dict, h: dict) -> str:
   coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times
   and numpy RK4 arithmetic) and the gravity feedforward
   {h["robot_gravity_feedforward_us_median"]:.0f} us; 20x leaves 50 us for everything.
-* **Gain server start-up** (Popen to first gains): {m["startup"]["store"]:.2f} s with the
-  schedule store warm, {m["startup"]["cache_file"]:.2f} s from ``cache_file``,
-  {m["startup"]["cold"]:.2f} s cold (target 1 s).
+* **Gain server start-up** (Popen to first gains): {m["startup"]["warm"]["first_gains_s"]:.2f} s
+  with its schedule cache warm (target 1 s:
+  {"met" if m["startup"]["warm"]["first_gains_s"] <= 1.0 else "missed"}; the node logs
+  {m["startup"]["warm"]["node_reported_s"]:.2f} s from its process start, the rest is
+  DDS discovery), {m["startup"]["cache_file"]["first_gains_s"]:.2f} s from ``cache_file``,
+  {m["startup"]["cold"]["first_gains_s"]:.2f} s cold (empty cache: every LMI solved).
 '''
 
 

@@ -1,12 +1,13 @@
 """Start-up of the gain server: wall time from ``Popen`` to its first gains on the topic.
 
 The node (``python -m fj_control.nodes.gain_server_node``, the shipped configuration) is
-started in a fresh process of its own ROS domain, three ways: ``cold`` (schedule cache off:
-``FJ_SCHEDULE_CACHE=off``, every LMI solved), ``store`` (the core's schedule store filled
-by a previous start: ``schedule.ScheduleStore``) and ``cache_file`` (the node's own
-``cache_file`` parameter, store off). A subscriber in this process (latched QoS) notes
-when the first ``ROBUST_GAINS`` message arrives. Also: the import time of the modules the
-node needs, each in a fresh interpreter.
+started in a fresh process of its own ROS domain, three ways: ``cold`` (its schedule cache,
+``schedule_cache_dir``, an empty directory: every LMI solved, then the cache written),
+``warm`` (the same directory again: a hit) and ``cache_file`` (the node's ``cache_file``
+parameter, filled by a previous start). A subscriber in this process (latched QoS) notes
+when the first ``ROBUST_GAINS`` message arrives; the node's own log line (seconds from
+its process start to the first publish, and the source of the schedules) is kept too.
+Also: the import time of the modules the node needs, each in a fresh interpreter.
 
 ``python -m bench.startup`` prints the figures.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -25,8 +27,12 @@ MODULES = ('rclpy', 'numba', 'cvxpy', 'scipy.signal', 'fj_control.core.servo',
            'fj_control.nodes.gain_server_node')
 
 
-def _first_gains(env: dict, args: list[str], timeout: float) -> float:
-    """Seconds from Popen to the first gains message (nan on timeout)."""
+_UP = re.compile(r'gains \((\w+)\) published ([0-9.]+) s after the process started')
+
+
+def _first_gains(env: dict, args: list[str], timeout: float) -> dict:
+    """Seconds from Popen to the first gains message (nan on timeout), and the node's own
+    figure (process start to publish) with the source it names."""
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
@@ -41,10 +47,11 @@ def _first_gains(env: dict, args: list[str], timeout: float) -> float:
     from rclpy.executors import SingleThreadedExecutor
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
+    log = tempfile.TemporaryFile('w+')
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, '-m', 'fj_control.nodes.gain_server_node',
                              '--ros-args', *args], env=env, cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=log, text=True)
     try:
         while not got and time.perf_counter() - t0 < timeout and proc.poll() is None:
             executor.spin_once(timeout_sec=0.01)
@@ -57,23 +64,29 @@ def _first_gains(env: dict, args: list[str], timeout: float) -> float:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    return got[0] - t0 if got else float('nan')
+        log.seek(0)
+        text = log.read()
+        log.close()
+    found = _UP.search(text)
+    return {'first_gains_s': got[0] - t0 if got else float('nan'),
+            'node_reported_s': float(found.group(2)) if found else float('nan'),
+            'source': found.group(1) if found else 'unknown',
+            'cache_hit': 'schedule cache hit' in text}
 
 
-def gain_server(domain: int = 160, timeout: float = 120.0) -> dict:
-    """Seconds to first gains: cold, from the store, from the node's cache_file (the
-    first start of the two warm ones fills its cache and is not counted)."""
+def gain_server(domain: int = 160, timeout: float = 300.0) -> dict:
+    """Popen to first gains: cold (empty schedule cache: solved and written), warm (that
+    cache: a hit), and from the node's cache_file (its first start, which writes the file,
+    is not counted). Each a dict of :func:`_first_gains`."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain),
-               PYTHONDONTWRITEBYTECODE='1')
+               PYTHONDONTWRITEBYTECODE='1', FJ_SCHEDULE_CACHE='off')
     with tempfile.TemporaryDirectory() as tmp:
-        store = dict(env, FJ_SCHEDULE_CACHE=str(Path(tmp) / 'store'))
-        off = dict(env, FJ_SCHEDULE_CACHE='off')
+        cache_dir = ['-p', f'schedule_cache_dir:={Path(tmp) / "cache"}']
         cache_file = ['-p', f'cache_file:={Path(tmp) / "gains.json"}']
-        out = {'cold': _first_gains(off, [], timeout)}
-        _first_gains(store, [], timeout)                    # fills the store
-        out['store'] = _first_gains(store, [], timeout)
-        _first_gains(off, cache_file, timeout)              # writes the cache file
-        out['cache_file'] = _first_gains(off, cache_file, timeout)
+        out = {'cold': _first_gains(env, cache_dir, timeout)}
+        out['warm'] = _first_gains(env, cache_dir, timeout)
+        _first_gains(env, cache_file, timeout)              # writes the cache file
+        out['cache_file'] = _first_gains(env, cache_file, timeout)
     return out
 
 

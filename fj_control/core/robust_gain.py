@@ -38,7 +38,6 @@ import warnings
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-import cvxpy as cp
 import numpy as np
 
 from fj_control.core.params import ControllerParams, JointParams
@@ -251,6 +250,7 @@ class _CompiledLMI:
     """A DPP-parametrised LMI of one shape, compiled once and re-solved with new data."""
 
     def __init__(self, n: int, nw: int, nz: int, count: int, minimise: bool):
+        import cvxpy as cp   # here, not at the top: the closed forms above need no solver
         self.Q = cp.Variable((n, n), symmetric=True)
         self.g = cp.Variable(nonneg=True) if minimise else cp.Parameter(nonneg=True)
         self.H = cp.Parameter((nz, n))
@@ -315,6 +315,7 @@ def _weights(H: Any, D: Any, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _solve(compiled: _CompiledLMI, solver: str) -> tuple[str, float]:
+    import cvxpy as cp
     options = _SOLVER_OPTIONS.get(solver, {})
     start = time.perf_counter()
     try:

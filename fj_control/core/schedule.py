@@ -15,6 +15,10 @@ Why this grid and interpolant:
 * Geometric spacing is uniform in ``log rho``, the variable interpolated, so the
   relative error is spread evenly over a range that spans a decade (0.2 to 2).
 
+The spline's coefficients travel with the schedule (``to_dict``), so a schedule read back
+needs no scipy (whose import is most of a warm start): ``from_dict`` checks that they are
+the not-a-knot spline of the grid (:func:`check_spline`) and uses them bit for bit.
+
 Lookups use precomputed spline coefficients (``bisect`` and a Horner step for a float,
 ``searchsorted`` for arrays), no scipy call. Outside the grid the end values are
 held: the pose estimate should not leave the range, and the nearest designed gain is
@@ -49,7 +53,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from fj_control.core.params import ControllerParams, JointParams, RobotConfig
 
@@ -150,6 +153,44 @@ class ScheduleStore:
                           RuntimeWarning, stacklevel=3)
 
 
+def check_spline(x: np.ndarray, y: np.ndarray, c: np.ndarray, tol: float = 1e-9) -> str:
+    """'' if ``c`` (4, n-1) is the not-a-knot cubic spline through ``(x, y)``, else why not.
+
+    Exact where scipy's is exact (``c[3] = y[:-1]``); to ``tol`` (relative to the size of
+    y, per power of the shortest interval h for derivatives) the rest: each piece ends at
+    the next knot's value, first and second derivatives are continuous, and not-a-knot
+    (third derivative continuous at the second and the second-last knot; with 3 knots a
+    parabola, with 2 a line). These conditions fix the spline, so coefficients that pass
+    give the lookups a fresh ``CubicSpline`` would, to rounding.
+    """
+    n = x.size
+    if c.shape != (4, max(n - 1, 1)) or not np.all(np.isfinite(c)):
+        return f'spline coefficients must be a finite (4, {max(n - 1, 1)}) array, got {c.shape}'
+    if n == 1:
+        return '' if np.array_equal(c[:, 0], [0.0, 0.0, 0.0, y[0]]) else 'bad constant spline'
+    if not np.array_equal(c[3], y[:-1]):
+        return 'spline does not start each piece at its knot value'
+    h = np.diff(x)
+    scale = 1.0 + float(np.max(np.abs(y)))
+    hmin = float(np.min(h))
+    end = ((c[0] * h + c[1]) * h + c[2]) * h + c[3]
+    slope = (3 * c[0] * h + 2 * c[1]) * h + c[2]
+    curve = 6 * c[0] * h + 2 * c[1]
+    bad = [np.max(np.abs(end - y[1:])) > tol * scale,
+           n > 2 and np.max(np.abs(slope[:-1] - c[2, 1:])) > tol * scale / hmin,
+           n > 2 and np.max(np.abs(curve[:-1] - 2 * c[1, 1:])) > tol * scale / hmin ** 2]
+    third = tol * scale / hmin ** 3
+    if n == 2:
+        bad.append(np.max(np.abs(c[:2])) > third)
+    elif n == 3:
+        bad.append(np.max(np.abs(c[0])) > third)
+    else:
+        bad.append(abs(c[0, 0] - c[0, 1]) > third or abs(c[0, -1] - c[0, -2]) > third)
+    names = ('end values', 'slopes', 'curvatures', 'not-a-knot condition')
+    wrong = [name for name, flag in zip(names, bad) if flag]
+    return f'spline is not the not-a-knot spline of the grid ({", ".join(wrong)})' if wrong else ''
+
+
 def _same(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=1e-12, abs_tol=0.0)
 
@@ -167,7 +208,7 @@ class GainSchedule:
     def __init__(self, *, joint_name: str, stiffness: float, link_inertia: float,
                  link_damping: float, weight_h: float, weight_d: float, gamma: float,
                  uncertainty: float, ratios: Any, p_grid: Any, gamma_source: str = 'explicit',
-                 fingerprint: str | None = None):
+                 fingerprint: str | None = None, spline: Any = None):
         self.joint_name = str(joint_name)
         #: code and solvers the numbers came from (:func:`code_fingerprint`; None: unknown)
         self.fingerprint = fingerprint
@@ -199,9 +240,15 @@ class GainSchedule:
         self.p_grid = tuple(float(v) for v in p)
 
         x, y = np.log(r), np.log(p)
-        if r.size == 1:
+        if spline is not None:
+            coefficients = np.array(spline, dtype=float)
+            reason = check_spline(x, y, coefficients)
+            if reason:
+                raise ValueError(f'schedule {joint_name!r}: {reason}')
+        elif r.size == 1:
             coefficients = np.array([[0.0], [0.0], [0.0], [y[0]]])
         else:
+            from scipy.interpolate import CubicSpline   # only to build: ~1 s of import
             coefficients = CubicSpline(x, y, bc_type='not-a-knot').c  # (4, n-1), t^3..t^0
         self._knots = [float(v) for v in x]
         self._knot_array = x
@@ -366,8 +413,8 @@ class GainSchedule:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping; ``from_dict`` restores an identical schedule.
 
-        ``k`` is included for readers of the file; ``from_dict`` recomputes it.
-        """
+        ``k`` is included for readers of the file; ``from_dict`` recomputes it. ``spline``
+        is the (4, n-1) coefficient array (t^3..t^0 per interval of log rho)."""
         return {
             'format': FORMAT,
             'version': VERSION,
@@ -378,6 +425,7 @@ class GainSchedule:
             'ratios': list(self.ratios),
             'P': list(self.p_grid),
             'k': list(self.k_grid),
+            'spline': self._coefficient_array.tolist(),
             'fingerprint': self.fingerprint,
         }
 
@@ -393,7 +441,7 @@ class GainSchedule:
             values = {key: float(design[key]) for key in _DESIGN_FIELDS}
             fingerprint = data.get('fingerprint')
             return cls(joint_name=data['joint'], ratios=data['ratios'], p_grid=data['P'],
-                       gamma_source=design['gamma_source'],
+                       gamma_source=design['gamma_source'], spline=data.get('spline'),
                        fingerprint=None if fingerprint is None else str(fingerprint), **values)
         except (KeyError, TypeError) as exc:
             raise ValueError(f'gain schedule is missing or has a bad field: {exc}') from exc

@@ -1,9 +1,20 @@
 """Gain-server node: the robust-gain schedule per joint, published latched at the current load.
 
 Builds ``ScheduleSet.build(robot)`` (one LMI grid per distinct joint, for ``robust`` and
-``robust_ff``), or loads it from ``cache_file`` (JSON, ``ScheduleSet.to_dict``) when the
-cached schedules match the configured design; stale or missing entries are rebuilt and
-the file rewritten. ``~/rebuild_schedule`` (std_srvs/Trigger) rebuilds from scratch.
+``robust_ff``; ~30 s of solves on a loaded 2-core machine), or reads it from a cache:
+
+* ``cache_file`` given: that JSON file (``ScheduleSet.to_dict``) when the cached
+  schedules match the configured design; stale or missing entries are rebuilt and the
+  file rewritten (the experiments' per-run cache).
+* else ``schedule_cache_dir`` ('' = the user cache, ``$XDG_CACHE_HOME/fj_control/
+  gain_schedules`` or ``~/.cache/fj_control/gain_schedules``; ``off`` = none): one file
+  per key of every input of the build (``core.schedule_cache``), checked against the
+  LMI's closed form before use; a miss, or a file that fails a check, is synthesised
+  and written. A hit imports neither cvxpy nor scipy, and is bit for bit the synthesis
+  of a fresh gain server (only such a synthesis is written).
+
+The log says which, how long it took, and how long after the process started the first
+gains went out. ``~/rebuild_schedule`` (std_srvs/Trigger) rebuilds from scratch.
 
 The load inertia of each joint follows LOAD_INERTIA (link-side J_L [kg m^2], latched;
 a message may name some of the joints), the ``inertia_ratio`` parameter ([] = 1,
@@ -18,6 +29,8 @@ publishes ROBUST_GAINS (latched) with fields ``servo.GAIN_TABLE_FIELDS``: the co
 from __future__ import annotations
 
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -29,8 +42,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from fj_control.core.servo import (GAIN_TABLE_FIELDS, ScheduleSet, inertia_to_ratio, per_joint,
-                                   validate_per_joint)
+# servo_settings, not servo: the controller's modules pull in scipy.linalg (~1 s of import)
+from fj_control.core.schedule_cache import ScheduleSetCache, user_cache_dir
+from fj_control.core.servo_settings import (GAIN_TABLE_FIELDS, ScheduleSet, inertia_to_ratio,
+                                            per_joint, validate_per_joint)
 from fj_control.nodes import declare_robot, descriptor, run_node
 from fj_msgs_py import qos, topics
 from fj_msgs_py.convert import (ContractError, NameIndex, gains_to_msg, joint_state_to_arrays,
@@ -56,6 +71,14 @@ class GainServerNode(Node):
         cache = self.declare_parameter('cache_file', '', descriptor(
             'JSON cache of the schedules ("" = none); rebuilt when stale', read_only=True)).value
         self.cache_file = Path(cache) if cache else None
+        cache_dir = self.declare_parameter('schedule_cache_dir', '', descriptor(
+            'directory of the schedule cache ("" = $XDG_CACHE_HOME/fj_control/gain_schedules '
+            'or ~/.cache/...; "off" = none); not used when cache_file is set',
+            read_only=True)).value.strip()
+        self.schedule_cache = (None if cache_dir.lower() == 'off' else
+                               ScheduleSetCache(cache_dir or user_cache_dir()))
+        #: how the schedules in force were obtained: 'cache', 'cache_file' or 'synthesis'
+        self.schedule_source = ''
         self.schedules = self._load_or_build(force=False)
         self._pub = self.create_publisher(Float64MultiArray, topics.ROBUST_GAINS, qos.LATCHED)
         self.create_subscription(Float64MultiArray, topics.LOAD_INERTIA, self._on_load_inertia,
@@ -77,20 +100,46 @@ class GainServerNode(Node):
             self.create_subscription(JointState, pose_topic, self._on_pose, qos.STATE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.publish_gains()
-        self.get_logger().info(f'gain server up: {n} joints')
+        since = process_age()
+        self.get_logger().info(
+            f'gain server up: {n} joints, gains ({self.schedule_source}) published '
+            + (f'{since:.2f} s after the process started' if since is not None else ''))
 
     def _load_or_build(self, force: bool) -> ScheduleSet:
+        log = self.get_logger()
+        if self.cache_file is None and self.schedule_cache is not None and not force:
+            start = time.perf_counter()
+            path = self.schedule_cache.path(self.robot)
+            found, why = self.schedule_cache.load(self.robot)
+            if found is not None:
+                log.info(f'schedule cache hit: {path} (read and checked in '
+                         f'{time.perf_counter() - start:.3f} s)')
+                self.schedule_source = 'cache'
+                return found
+            log.info(f'schedule cache miss ({why}): {path}; synthesising')
         cached = None
         if self.cache_file is not None and self.cache_file.is_file() and not force:
             try:
                 cached = ScheduleSet.from_dict(json.loads(self.cache_file.read_text()))
             except (OSError, ValueError) as exc:
-                self.get_logger().warning(f'ignoring cache {self.cache_file}: {exc}')
+                log.warning(f'ignoring cache {self.cache_file}: {exc}')
+        clean = _fresh_solver_state()
         start = time.perf_counter()
         schedules = ScheduleSet.build(self.robot, cached)
         fresh = cached is None or not cached.matches(self.robot)
+        self.schedule_source = 'synthesis' if fresh else 'cache_file'
         if fresh:
-            self.get_logger().info(f'schedules built in {time.perf_counter() - start:.2f} s')
+            log.info(f'schedules built in {time.perf_counter() - start:.2f} s')
+        if fresh and self.cache_file is None and self.schedule_cache is not None:
+            if not clean:
+                log.info('schedule cache not written: this process had solved LMIs before, '
+                         'so the last bits may differ from a fresh gain server\'s')
+            else:
+                try:
+                    log.info(f'schedule cache written: '
+                             f'{self.schedule_cache.save(self.robot, schedules)}')
+                except OSError as exc:
+                    log.warning(f'schedule cache not written: {exc}')
         if fresh and self.cache_file is not None:
             try:
                 self.cache_file.parent.mkdir(parents=True, exist_ok=True)
@@ -168,6 +217,25 @@ class GainServerNode(Node):
         response.success = True
         response.message = f'schedule rebuilt in {time.perf_counter() - start:.2f} s'
         return response
+
+
+def _fresh_solver_state() -> bool:
+    """Whether a synthesis now is what a fresh gain server computes, bit for bit: no LMI
+    compiled yet in this process (cvxpy's first solve of a shape takes another path than
+    the re-solves) and no per-schedule store (``FJ_SCHEDULE_CACHE``) to draw from."""
+    from fj_control.core.schedule import ScheduleStore
+    robust_gain = sys.modules.get('fj_control.core.robust_gain')
+    return (robust_gain is None or not robust_gain._COMPILED) and ScheduleStore.default() is None
+
+
+def process_age() -> float | None:
+    """Seconds since this process started (Linux ``/proc``; None elsewhere), 10 ms steps."""
+    try:
+        fields = Path('/proc/self/stat').read_text().rsplit(')', 1)[1].split()
+        started = int(fields[19]) / os.sysconf('SC_CLK_TCK')
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - started
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
 
 
 def main(args=None):
