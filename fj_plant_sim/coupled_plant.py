@@ -46,10 +46,26 @@ from typing import Sequence
 import numpy as np
 import pinocchio
 
+from fj_control.core.kernels import BackgroundLoad, choose_kernel
 from fj_control.core.params import JointParams
 from fj_control.core.robot_model import RobotModel
 from fj_plant_sim.joint_plant import PlantReadings
 
+
+def _load_coupled_kernels():
+    """Import ``coupled_kernels`` and run each kernel once (compile or cache load)."""
+    from . import coupled_kernels as ck
+    one, state, deriv = np.ones(1), np.zeros((4, 1)), np.zeros((4, 4, 1))
+    ck.clip_torque(one, one, np.empty(1))
+    ck.coupled_stage(state, deriv, 1, 0.5, one, one, one, one, one, one, one,
+                     np.empty((4, 1)), np.empty(1))
+    ck.coupled_finish(state, deriv, 1e-3, one, one)
+    return ck
+
+
+#: The compiled arithmetic of the coupled step, loaded in the background (numpy until then:
+#: the same bits).
+COUPLED_KERNELS = BackgroundLoad(_load_coupled_kernels, 'fj-kernel-coupled')
 
 
 def gravity_compensation(model: RobotModel, q, gear_ratio, axes: Sequence[int] | None = None
@@ -89,11 +105,18 @@ class CoupledRobotPlant(PlantReadings):
         False: constant ``diag(link_inertia)``, no Coriolis, no gravity.
     gravity : bool
         With ``coupling``, whether gravity acts (False: a zero-gravity copy of the model).
+    kernel : str, optional
+        ``'numba'`` (default with numba present, or ``$FJ_KERNEL``): the arithmetic of the
+        step compiled (``coupled_kernels``), ``aba`` called between; ``'numpy'``: the
+        reference step. The two agree to the last bit (``test_coupled_kernels``).
     """
 
     def __init__(self, joints: Sequence[JointParams], model: RobotModel | None = None,
                  period: float = 1e-3, substeps: int = 4, quantise: bool = True,
-                 coupling: bool = True, gravity: bool = True):
+                 coupling: bool = True, gravity: bool = True, kernel: str | None = None):
+        self.kernel = choose_kernel(kernel)
+        if self.kernel == 'numba':
+            COUPLED_KERNELS.start()
         self.n = len(joints)
         self.robot = model if model is not None else RobotModel()
         if self.n != self.robot.model.nv:
@@ -200,6 +223,8 @@ class CoupledRobotPlant(PlantReadings):
 
     def step(self, torque: np.ndarray) -> None:
         """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period (RK4)."""
+        if self.kernel == 'numba' and self._compiled_step(torque):
+            return
         tau = np.clip(np.nan_to_num(np.asarray(torque, dtype=float)), -self.limit, self.limit)
         self.applied_torque = tau
         h = self.period / self.substeps
@@ -231,3 +256,37 @@ class CoupledRobotPlant(PlantReadings):
         self.time += self.period
 
     # measurements (motor_angle, measured_motor_angle, ...): PlantReadings, as JointPlant
+
+    def _compiled_step(self, torque) -> bool:
+        """:meth:`step` with the arithmetic in ``coupled_kernels`` (same operations, same
+        order); False (nothing changed) while they load or for a torque that is not (N,)."""
+        ck = COUPLED_KERNELS.get()
+        if ck is None:
+            return False
+        tau = np.asarray(torque, dtype=float)
+        if tau.shape != (self.n,):
+            return False
+        if not tau.flags.c_contiguous:
+            tau = np.ascontiguousarray(tau)
+        applied = np.empty(self.n)
+        ck.clip_torque(tau, self.limit, applied)
+        self.applied_torque = applied
+        h = self.period / self.substeps
+        state = np.ascontiguousarray(self.x.T)
+        deriv = np.empty((4, 4, self.n))
+        stage_state, link_torque = np.empty((4, self.n)), np.empty(self.n)
+        offsets = (0.0, 0.5 * h, 0.5 * h, h)
+        model, data = self._model, self._data
+        for _ in range(self.substeps):
+            for stage in range(4):
+                ck.coupled_stage(state, deriv, stage, offsets[stage], applied, self.k, self.r,
+                                 self.ds, self.bl, self.bm, self.jm, stage_state, link_torque)
+                if self.coupling:
+                    deriv[stage, 3] = pinocchio.aba(model, data, stage_state[2],
+                                                    stage_state[3], link_torque)
+                else:
+                    np.divide(link_torque, self.jl, out=deriv[stage, 3])
+            ck.coupled_finish(state, deriv, h, self.jm, self.friction)
+        self.x = state.T.copy()
+        self.time += self.period
+        return True
