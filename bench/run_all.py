@@ -71,6 +71,7 @@ def measure(ros_seconds: float) -> dict:
         ('floor_sleep', lambda: machine.sleep_loop(3.0)),
         ('core', lambda: core_step.bench(ticks=10_000)), ('offline', sim_speed.offline),
         ('batched', sim_speed.batched), ('robot', sim_speed.robot_loop),
+        ('robot_numpy', lambda: sim_speed.robot_loop(plant_kernel='numpy')),
         ('profile', sim_speed.profile), ('synthesis', synthesis.bench),
         ('startup', lambda: startup.gain_server(domain=168)),
         ('callbacks', lambda: ros_loop.callback_cost(5000)),
@@ -136,7 +137,9 @@ def table(m: dict) -> str:
     if 'robot' in m:
         r = m['robot']
         rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
-                     f'{r["rtf"]:.1f}', '1 run of 1 s', f'decoupled joints {r["decoupled_rtf"]:.1f}',
+                     f'{r["rtf"]:.1f}', '1 run of 1 s',
+                     f'decoupled joints {r["decoupled_rtf"]:.1f}; numpy plant step '
+                     f'{m["robot_numpy"]["rtf"]:.1f} (plant {_med(m["robot_numpy"]["plant"]):.0f} us)',
                      'per tick: ' + ', '.join(f'{k} {_med(r[k]):.1f} us (p99 {_p99(r[k]):.1f})'
                                               for k in ('gravity', 'controller', 'plant'))))
     base = m['lockstep']['single']['realtime_factor']
@@ -276,6 +279,9 @@ def headline(m: dict) -> dict:
         'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],
         'robot_gravity_feedforward_us_median': _med(m['robot']['gravity']),
         'robot_coupled_plant_step_us_median': _med(m['robot']['plant']),
+        'robot_coupled_numpy_plant_realtime_factor': m['robot_numpy']['rtf'],
+        'robot_coupled_numpy_plant_step_us_median': _med(m['robot_numpy']['plant']),
+        'robot_controller_step_us_median': _med(m['robot']['controller']),
         'lmi_solve_ms_median': _med(m['synthesis']['lmi_solve_us']) / 1e3,
         'closed_form_gain_us_median': _med(m['synthesis']['closed_form_us']),
         'schedule_set_build_6j_s': _med(m['synthesis']['schedule_set_build_6j_s']),
@@ -469,9 +475,13 @@ def analysis_floor(m: dict, h: dict) -> str:
   kernels, {_med(off["numpy"]):.1f}x with the numpy ones; the fused compiled loop
   {_med(off["fused"]):.0f}x (target 200x: {"met" if _med(off["fused"]) >= 200 else "missed"}).
   Coupled six-axis robot {h["robot_coupled_realtime_factor"]:.1f}x (target 20x): per tick the
-  coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times
-  and numpy RK4 arithmetic) and the gravity feedforward
-  {h["robot_gravity_feedforward_us_median"]:.0f} us; 20x leaves 50 us for everything.
+  coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times,
+  the RK4 arithmetic compiled; the numpy step
+  {h["robot_coupled_numpy_plant_step_us_median"]:.0f} us, whole loop
+  {h["robot_coupled_numpy_plant_realtime_factor"]:.1f}x), the controller
+  {h["robot_controller_step_us_median"]:.0f} us and the gravity feedforward
+  {h["robot_gravity_feedforward_us_median"]:.0f} us (5 gravity evaluations); 20x leaves
+  50 us for everything.
 * **Gain server start-up** (Popen to first gains): {m["startup"]["warm"]["first_gains_s"]:.2f} s
   with its schedule cache warm (target 1 s:
   {"met" if m["startup"]["warm"]["first_gains_s"] <= 1.0 else "missed"}; the node logs

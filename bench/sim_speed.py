@@ -121,11 +121,13 @@ def batched(robot: RobotConfig | None = None, repeats: int = 2) -> dict:
             'fused_joint_sim_s_per_wall_s': [len(rest) * sim / w for w in fused]}
 
 
-def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0) -> dict:
+def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0,
+               plant_kernel: str | None = None) -> dict:
     """Six-axis robot offline: gravity feedforward + controller on the coupled plant.
 
     Per tick [us]: ``gravity`` (``GravityFeedforward.reference``), ``controller``
-    (``JointController.step``), ``plant`` (``CoupledRobotPlant.step``); ``rtf`` the
+    (``JointController.step``), ``plant`` (``CoupledRobotPlant.step``, its ``kernel``
+    ``plant_kernel``: default compiled, ``'numpy'`` the reference step); ``rtf`` the
     real-time factor of the whole loop; ``decoupled_rtf`` the same controller on
     ``JointPlant`` without gravity, in the same run.
     """
@@ -138,7 +140,10 @@ def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0) -> dict:
     model = RobotModel()
     q0 = POSES['iii']
     feedforward = GravityFeedforward(model, robot.joints)
-    plant = CoupledRobotPlant(robot.joints, model, period)
+    plant = CoupledRobotPlant(robot.joints, model, period, kernel=plant_kernel)
+    if plant.kernel == 'numba':
+        from fj_plant_sim.coupled_plant import COUPLED_KERNELS
+        COUPLED_KERNELS.get(wait=True)          # compiled before timing
     plant.reset(q0, preload=True)
     ctrl = make_controller(robot, n, 'robust')
     ctrl.reset(plant.measured_motor_angle)

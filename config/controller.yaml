@@ -39,8 +39,12 @@ controller:
 
 gain_server:
   ros__parameters:
-    # JSON cache of the robust-gain schedules ("" = none, build at start: ~0.2 s per axis);
-    # rebuilt and rewritten when it no longer matches the design
+    # schedule cache, one file per key of every input of the build, checked before use
+    # ("" = $XDG_CACHE_HOME/fj_control/gain_schedules or ~/.cache/...; "off" = none: every
+    # start solves the LMIs, ~6-50 s on this machine; docs/performance.md)
+    schedule_cache_dir: ""
+    # a JSON file of the schedules instead (rebuilt and rewritten when it no longer
+    # matches the design; "" = none); when set, schedule_cache_dir is not used
     cache_file: ""
     # cache_file: /var/cache/fj_control/gain_schedule.json
     # inertia_ratio: [1.0]           # load ratio per joint until /fj/load_inertia speaks
