@@ -80,12 +80,27 @@ def code_fingerprint() -> str:
     for module in ('fj_control.core.robust_gain', __name__):
         digest.update(Path(importlib.util.find_spec(module).origin).read_bytes())
     for package in _SOLVER_PACKAGES:
-        try:
-            version = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            version = 'absent'
-        digest.update(f'{package}=={version};'.encode())
+        digest.update(f'{package}=={_installed_version(package)};'.encode())
     return digest.hexdigest()[:16]
+
+
+def _installed_version(package: str) -> str:
+    """The installed version of ``package``, without importing it: from the one
+    ``<package>-<version>.dist-info`` beside it (a directory listing; ~100x cheaper than
+    ``importlib.metadata.version``, which scans every path entry), else from
+    ``importlib.metadata``; 'absent' if it is not installed."""
+    spec = importlib.util.find_spec(package)
+    if spec is None:
+        return 'absent'
+    if spec.origin:
+        site = Path(spec.origin).resolve().parent.parent
+        found = list(site.glob(f'{package}-*.dist-info'))
+        if len(found) == 1:
+            return found[0].name[len(package) + 1:-len('.dist-info')]
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return 'absent'
 
 
 def design_key(joint: JointParams, controller: ControllerParams, points: int | None = None,

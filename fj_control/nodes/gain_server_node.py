@@ -101,9 +101,9 @@ class GainServerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.publish_gains()
         since = process_age()
+        after = f' {since:.2f} s after the process started' if since is not None else ''
         self.get_logger().info(
-            f'gain server up: {n} joints, gains ({self.schedule_source}) published '
-            + (f'{since:.2f} s after the process started' if since is not None else ''))
+            f'gain server up: {n} joints, gains ({self.schedule_source}) published{after}')
 
     def _load_or_build(self, force: bool) -> ScheduleSet:
         log = self.get_logger()
