@@ -139,7 +139,8 @@ def table(m: dict) -> str:
         rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
                      f'{r["rtf"]:.1f}', '1 run of 1 s',
                      f'decoupled joints {r["decoupled_rtf"]:.1f}; numpy plant step '
-                     f'{m["robot_numpy"]["rtf"]:.1f} (plant {_med(m["robot_numpy"]["plant"]):.0f} us)',
+                     f'{m["robot_numpy"]["rtf"]:.1f} '
+                     f'(plant {_med(m["robot_numpy"]["plant"]):.0f} us)',
                      'per tick: ' + ', '.join(f'{k} {_med(r[k]):.1f} us (p99 {_p99(r[k]):.1f})'
                                               for k in ('gravity', 'controller', 'plant'))))
     base = m['lockstep']['single']['realtime_factor']
