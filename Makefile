@@ -47,8 +47,10 @@ demo: $(STAMP)
 results-doc: $(STAMP)
 	$(BIN)/python -m docs_tools.results --results $(OUT) --write
 
+# The tests' gain servers cache their schedules under build/ (filled by the first one), not
+# in the user's cache (docs/performance.md, "Gain server start-up").
 test: $(STAMP)
-	$(BIN)/python -m pytest -q test
+	XDG_CACHE_HOME=$(CURDIR)/build/test-cache $(BIN)/python -m pytest -q test
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
