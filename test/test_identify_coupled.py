@@ -105,3 +105,134 @@ def test_multi_input_fit_finds_m_ii_on_the_coupled_plant():
     assert own['motor_inertia'] == pytest.approx(joints[1].motor_inertia, rel=0.01)
     mass = _model().mass_matrix(pose)
     assert row.mass_row[2] == pytest.approx(mass[1, 2], rel=0.05)   # M_23 too
+
+
+# ------------------------------------------------ hold drift and the identified.yaml write ---
+
+def test_hold_drift_schedule_mirrors_period_to_period():
+    """The held axes' reference speed: +v then -v over each period, period p + 1 the mirror
+    of p, back at the start after every period, the travel v T / 2 either way."""
+    from fj_control.identify.experiment import Run, Settings, drift_excursion
+    robot = load_robot()
+    settings = Settings(joint='axis2', periods=3, hold_drift=5.0, friction_speeds=())
+    run = Run(robot.joints, settings)
+    run.prepare(PERIOD)
+    n, start = run.excitation.n, run.excitation_start
+    v = run.schedule_held
+    assert np.all(v[:, 1] == 0.0)                       # the excited axis does not drift
+    assert np.all(v[:start] == 0.0) and np.all(v[start + 3 * n:] == 0.0)
+    blocks = v[start:start + 3 * n].reshape(3, n, 6)
+    np.testing.assert_array_equal(blocks[1], -blocks[0])
+    np.testing.assert_array_equal(blocks[2], blocks[0])
+    travel = np.cumsum(v[:, 2]) * PERIOD
+    assert np.max(np.abs(travel)) == pytest.approx(5.0 * settings.period_s / 2, rel=1e-9)
+    assert np.abs(travel[start + n - 1]) < 1e-9            # back at the start each period
+    assert drift_excursion(settings, robot.joints[2]) == pytest.approx(
+        5.0 * 2.0 / 2 / robot.joints[2].gear_ratio)
+
+
+def test_hold_drift_beyond_the_excursion_is_refused():
+    from fj_control.identify.experiment import RefusedError, Run, Settings
+    robot = load_robot()
+    # axis 6 (r = 100): 25 rad/s over a 2 s period travels 0.25 rad > 0.1 rad
+    run = Run(robot.joints, Settings(joint='axis2', hold_drift=25.0))
+    with pytest.raises(RefusedError, match='axis6: hold drift travel 0.25 rad'):
+        run.prepare(PERIOD)
+    with pytest.raises(ValueError, match='hold_drift'):
+        Settings(joint='axis2', hold_drift=-1.0)
+
+
+def _row(m, half, index=1):
+    mass = np.zeros(6)
+    mass[index] = m
+    ci = np.zeros(6)
+    ci[index] = half
+    return coupled.LinkRow(index, mass, ci, np.zeros(6), np.zeros(6), 0.0, 0.0, 0.0)
+
+
+def test_nominal_inertia_is_the_weighted_least_squares_of_the_ratio_line():
+    # M_ii(q) = J rho(q) exactly: J back; with one pose off, the weights decide
+    rho = [0.87, 1.0, 1.53]
+    rows = [_row(700.0 * r, 7.0) for r in rho]
+    j, half = coupled.nominal_inertia(rows, rho)
+    assert j == pytest.approx(700.0, rel=1e-12)
+    assert half == pytest.approx(7.0 / np.sqrt(sum(r * r for r in rho)), rel=1e-12)
+    rows = [_row(700.0 * 0.87, 1.0), _row(800.0, 1e3), _row(700.0 * 1.53, 1.0)]
+    j, _ = coupled.nominal_inertia(rows, rho)
+    expected = (1 / 1e6 * 800.0 + 700.0 * (0.87 ** 2 + 1.53 ** 2)) / (
+        1 / 1e6 + 0.87 ** 2 + 1.53 ** 2)
+    assert j == pytest.approx(expected, rel=1e-12)
+
+
+def test_multi_input_result_goes_to_identified_yaml_and_back(tmp_path):
+    """cli.write_multi_input: identified.yaml (nominal link_inertia from the poses, the
+    fitted J_m, K, D_s, the friction) read back and applied; a wide interval writes none."""
+    from types import SimpleNamespace
+
+    from fj_control.identify import cli, output
+    from fj_control.identify.pose import _model
+    poses = [np.array([0.0, -0.785398, 0.174533, 0.0, 2.181662, 0.0]),
+             np.array([0.0, 0.523599, 0.349066, 0.0, 0.698132, 0.0])]
+    rho = [float(_model().inertia_ratio(p)[1]) for p in poses]
+    own = [dict(motor_inertia=0.0088, stiffness=3.0e6, spring_damping=6000.0),
+           dict(motor_inertia=0.0090, stiffness=3.2e6, spring_damping=6200.0)]
+    idents = [(p, SimpleNamespace(pose=f'pose{k}', coupled=_row(760.0 * r, 10.0),
+                                  coupled_own=o, values={'coulomb_friction': 0.5 + 0.1 * k}))
+              for k, (p, r, o) in enumerate(zip(poses, rho, own))]
+    rows = []
+    assert cli.write_multi_input(tmp_path, 'axis2', load_robot(), idents, rows)
+    back = output.read_identified(tmp_path / 'identified.yaml')
+    assert set(back) == {'axis2'}
+    assert back['axis2'] == pytest.approx(dict(link_inertia=760.0, motor_inertia=0.0089,
+                                               stiffness=3.1e6, spring_damping=6100.0,
+                                               coulomb_friction=0.55), rel=1e-9)
+    robot = output.apply_identified(load_robot(), back)
+    assert robot.joints[1].link_inertia == pytest.approx(760.0)
+    assert [r['pose'] for r in rows if r['parameter'] == 'link_inertia'] == [
+        'pose0 multi-input', 'pose1 multi-input']
+    # one pose's interval +-20 %: nothing written, the old file removed
+    idents[1][1].coupled = _row(760.0 * rho[1], 0.2 * 760.0 * rho[1])
+    assert not cli.write_multi_input(tmp_path, 'axis2', load_robot(), idents, [])
+    assert not (tmp_path / 'identified.yaml').exists()
+
+
+def _coupled_run(true, pose, settings):
+    from fj_control.identify.experiment import Run
+    from fj_control.identify.pose import _model, config_at_pose, hold_offset
+    from fj_plant_sim.coupled_plant import CoupledRobotPlant
+    plant = CoupledRobotPlant(true.joints, _model(), PERIOD, 4, True, gravity=True)
+    plant.reset(pose, preload=True)
+    config = config_at_pose(load_robot(), pose)
+    run = Run(config.joints, settings, offset=hold_offset(config, pose))
+    run.prepare(PERIOD)
+    while not run.done:
+        plant.step(run.step(plant.measured_motor_angle))
+    return run.arrays(), config
+
+
+@pytest.mark.timeout(900)
+def test_hold_drift_takes_coulomb_friction_out_of_the_multi_input_fit():
+    """Axis 2 at pose iii of the coupled plant with Coulomb friction (the example true robot:
+    0.5 N m on axes 1-3, 1 N m on 4-6), the other axes' transmissions known: held still, their
+    motors stick (about half the ticks) and the friction taken out as F_c sign(w) is wrong
+    there, M_22 comes out 6 % low; with the mirrored hold drift (5 rad/s) within 1 %."""
+    from fj_control.identify import analysis
+    from fj_control.identify.experiment import Settings
+    from fj_control.identify.pose import model_inertia
+    true = load_robot(Path(__file__).resolve().parents[1] / 'config' / 'examples'
+                      / 'true_robot.yaml')
+    pose = np.array([0.0, 0.523599, 0.349066, 0.0, 0.698132, 0.0])
+    m22 = model_inertia(true, pose, 'axis2')
+    ratios = {}
+    for drift in (0.0, 5.0):
+        data, config = _coupled_run(true, pose, Settings(joint='axis2', periods=3,
+                                                         friction_speeds=(0.01, 0.025),
+                                                         hold_drift=drift))
+        ident = analysis.identify(data, config.joints[1])
+        row, _ = coupled.from_run(data, ident, true.joints)
+        ratios[drift] = row.link_inertia / m22
+        if drift == 0.0:   # the held axis 3 sticks
+            steps = np.diff(data['motor_angles'][data['phase'] == 1][:, 2])
+            assert np.mean(steps == 0) > 0.3
+    assert ratios[0.0] < 0.95
+    assert ratios[5.0] == pytest.approx(1.0, abs=0.02)

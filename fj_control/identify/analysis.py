@@ -36,6 +36,7 @@ class Identification:
     values: dict = field(default_factory=dict)     # parameter -> value (all reported)
     ci95: dict = field(default_factory=dict)
     coupled: object = None      # coupled.LinkRow of a coupled-arm run (multi-input fit)
+    coupled_own: dict | None = None   # the excited axis's J_m, K, D_s from that fit
 
     @property
     def accepted(self) -> bool:

@@ -64,6 +64,14 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument('--max-excursion', type=float, default=0.1, help='[rad] link')
         s.add_argument('--weights', default='covariance', choices=('covariance', 'coherence'),
                        help='fit weights: 1/sigma from the period scatter, or from coherence')
+        s.add_argument('--identified', type=Path, action='append', default=[],
+                       metavar='identified.yaml',
+                       help='identified values of other axes, applied over --params-file '
+                            '(repeatable; the coupled fit takes their transmissions from it)')
+        s.add_argument('--hold-drift', type=float, default=None, metavar='RAD_S',
+                       help='held axes\' reference speed [rad/s motor], +- over each period, '
+                            'mirrored period to period, so their motors never stick '
+                            '(default 5 with --plant coupled, else 0)')
         s.add_argument('--record', type=Path, default=None, metavar='FILE.mcap',
                        help='record /fj/*, /diagnostics and /clock of the run to this MCAP '
                             'file (another name: a rosbag2 folder)')
@@ -86,10 +94,17 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Default held-axis drift on the coupled plant [rad/s motor] (docs/identification.md).
+COUPLED_HOLD_DRIFT = 5.0
+
+
 def settings_from(args) -> Settings:
+    drift = args.hold_drift
+    if drift is None:
+        drift = COUPLED_HOLD_DRIFT if getattr(args, 'plant', '') == 'coupled' else 0.0
     return Settings(joint=args.joint, kind=args.kind, band=args.band, amplitude=args.amplitude,
                     periods=args.periods, period_s=args.period_s,
-                    max_excursion=args.max_excursion)
+                    max_excursion=args.max_excursion, hold_drift=drift)
 
 
 def report(ident: analysis.Identification, config_joint, out: Path, truth: dict | None,
@@ -138,10 +153,54 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
     return run_sim(true_robot, config, settings, args.plant, pose, offset, record=record)
 
 
+def write_multi_input(out: Path, joint: str, config: RobotConfig, idents: list,
+                      rows: list) -> bool:
+    """Coupled arm at poses: identified.yaml from the multi-input fits (``coupled.py``):
+    ``link_inertia`` referred to the nominal pose by the model's inertia ratio, the excited
+    axis's ``J_m``, ``K``, ``D_s``, and the one-axis Coulomb friction; CSV rows per pose
+    (pose ``<label> multi-input``). Written only when every pose has a multi-input row
+    with ``M_ii`` within +-10 %; returns whether it was written."""
+    from .coupled import identified_values
+    from .pose import _model
+    from fj_control.core.robot_model import JOINTS
+    stale = out / 'identified.yaml'
+    if stale.exists():
+        stale.unlink()
+    fitted = [(p, i) for p, i in idents if getattr(i, 'coupled', None) is not None]
+    if len(fitted) < len(idents):
+        print('no identified.yaml written: a pose has no multi-input fit')
+        return False
+    index = JOINTS.index(joint)
+    ratios = [float(_model().inertia_ratio(np.asarray(p, dtype=float))[index])
+              for p, _ in fitted]
+    for _, i in fitted:
+        r = i.coupled
+        m, (lo, hi) = r.link_inertia, r.link_inertia_ci95
+        rows.extend(output.csv_rows(joint, f'{i.pose} multi-input',
+                                    {'link_inertia': m, **i.coupled_own},
+                                    {'link_inertia': (lo, hi),
+                                     **{k: (float('nan'),) * 2 for k in i.coupled_own}}))
+    values, reasons = identified_values([i.coupled for _, i in fitted],
+                                        [i.coupled_own for _, i in fitted], ratios)
+    friction = [i.values['coulomb_friction'] for _, i in fitted
+                if 'coulomb_friction' in i.values]
+    if friction:
+        values['coulomb_friction'] = float(np.mean(friction))
+    if reasons:
+        print('no identified.yaml written: ' + '; '.join(reasons))
+        return False
+    output.write_identified(stale, {joint: values})
+    print(f'wrote {stale} (multi-input: link_inertia {values["link_inertia"]:.5g} kg m^2 at '
+          f'the nominal pose, from {len(fitted)} poses)')
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         config = load_robot(args.params_file)
+        for path in args.identified:
+            config = output.apply_identified(config, output.read_identified(path))
         true_robot = load_robot(args.true_params) if getattr(args, 'true_params', None) else None
         settings = settings_from(args)
         if args.joint not in config.names:
@@ -199,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         if pose is not None and getattr(args, 'plant', '') == 'coupled':
             from .coupled import CoupledFitError, from_run
             try:
-                ident.coupled = from_run(data, ident, config.joints)[0]
+                ident.coupled, ident.coupled_own = from_run(data, ident, config.joints)
             except CoupledFitError as exc:
                 print(f'fj-identify: no multi-input fit: {exc}', file=sys.stderr)
         pose_truth = truth
@@ -217,13 +276,15 @@ def main(argv: list[str] | None = None) -> int:
             if 'link_inertia' in accepted and run_joint.link_inertia != config_joint.link_inertia:
                 # config semantics: link_inertia at the nominal pose; back by the model's ratio
                 accepted['link_inertia'] *= config_joint.link_inertia / run_joint.link_inertia
-    output.write_csv(out / 'identification.csv', rows)
     if len(idents) > 1:
         from .pose import pose_table
         print(pose_table(idents, config, args.joint,
                          true_robot if getattr(args, 'plant', '') == 'coupled' else None))
     all_ok = all(i.accepted for _, i in idents)
-    if all_ok and len(idents) == 1:
+    multi = getattr(args, 'plant', '') == 'coupled' and poses[0] is not None
+    if multi:
+        all_ok = write_multi_input(out, args.joint, config, idents, rows)
+    elif all_ok and len(idents) == 1:
         output.write_identified(out / 'identified.yaml', {args.joint: accepted})
         print(f'wrote {out / "identified.yaml"}')
     elif not all_ok:
@@ -231,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
         if stale.exists():
             stale.unlink()
         print('no identified.yaml written (see the reasons above)')
+    output.write_csv(out / 'identification.csv', rows)
     if getattr(args, 'compare', False) and all_ok and true_robot is not None:
         from .compare import step_comparison
         print(step_comparison(config, true_robot, out / 'identified.yaml', args.joint,

@@ -93,12 +93,16 @@ def spectra(data: dict, transmissions: Sequence[dict]) -> tuple[np.ndarray, np.n
     period = float(data['period'])
     sl = slice(start, start + n * periods)
     lines = np.asarray(data['lines'], dtype=int)
+    # with the mirrored hold drift only whole pairs of periods cancel its odd terms
+    skip = 1 + (periods - 1) % 2 if float(data.get('hold_drift', 0.0)) > 0 else 1
+    if periods - skip < 1:
+        raise CoupledFitError(f'{periods} periods leave none to analyse')
     u_k, phi_k = [], []
     for j, t in enumerate(transmissions):
         th = theta[sl, j]
         u = torque[sl, j] - t['coulomb_friction'] * np.sign(np.gradient(th, period))
-        u_k.append(period_spectra(u, n)[:, lines].mean(axis=0))
-        phi_k.append(period_spectra(th / t['gear_ratio'], n)[:, lines].mean(axis=0))
+        u_k.append(period_spectra(u, n, skip)[:, lines].mean(axis=0))
+        phi_k.append(period_spectra(th / t['gear_ratio'], n, skip)[:, lines].mean(axis=0))
     w = 2 * np.pi * lines / (n * period)
     return w, np.array(u_k).T, np.array(phi_k).T
 
@@ -228,3 +232,40 @@ def from_run(data: dict, ident, joints: Sequence, band_factor: float = BAND_FACT
                      if k in ident.values})
     f_r = float(ident.values['resonance_hz'])
     return fit_link_row_own(data, trans, band=(0.0, band_factor * f_r))
+
+
+#: identified.yaml gets the multi-input result only if every pose's M_ii is this tight.
+MAX_CI = 0.10
+
+
+def nominal_inertia(rows: Sequence[LinkRow], ratios: Sequence[float]) -> tuple[float, float]:
+    """The config's ``link_inertia`` (nominal pose) from ``M_ii`` at several poses: weighted
+    least squares of ``M_ii(q) = J_nom rho(q)``, ``rho`` the model's inertia ratio at the pose
+    (what the gain schedule multiplies by), weights ``1/h_q^2`` (``h`` the 95 % half-widths);
+    returns ``(J_nom, 95 % half-width)``."""
+    m = np.array([r.link_inertia for r in rows])
+    h = np.array([float(r.mass_row_ci[r.index]) for r in rows])
+    rho = np.asarray(ratios, dtype=float)
+    if len(m) == 0 or len(rho) != len(m) or not np.all(h > 0) or not np.all(rho > 0):
+        raise CoupledFitError('need one multi-input row with a positive interval per pose')
+    w = 1.0 / h ** 2
+    j_nom = float(np.sum(w * rho * m) / np.sum(w * rho * rho))
+    return j_nom, float(1.0 / np.sqrt(np.sum(w * rho * rho)))
+
+
+def identified_values(rows: Sequence[LinkRow], owns: Sequence[dict], ratios: Sequence[float],
+                      max_ci: float = MAX_CI) -> tuple[dict, list]:
+    """identified.yaml keys of the excited axis from its multi-input fits at the poses:
+    ``link_inertia`` (nominal, :func:`nominal_inertia`) and the mean of the fitted
+    ``J_m``, ``K``, ``D_s``; and the reasons not to write them (an interval wider than
+    ``max_ci``)."""
+    reasons = [f'pose {k}: the 95 % interval of the multi-input M_ii is '
+               f'+-{100 * r.mass_row_ci[r.index] / abs(r.link_inertia):.1f} % '
+               f'(> {100 * max_ci:g} %): raise the amplitude or the number of periods'
+               for k, r in enumerate(rows)
+               if not r.mass_row_ci[r.index] <= max_ci * abs(r.link_inertia)]
+    j_nom, _ = nominal_inertia(rows, ratios)
+    values = {'link_inertia': j_nom}
+    for key in OWN:
+        values[key] = float(np.mean([o[key] for o in owns]))
+    return values, reasons

@@ -62,6 +62,7 @@ class Settings:
     max_excursion: float = 0.1                  # link angle travel allowed [rad]
     torque_margin: float = 0.8                   # predicted peak torque <= margin * limit
     speed_margin: float = 0.5                    # predicted motor speed <= margin * limit
+    hold_drift: float = 0.0                      # held axes' reference speed [rad/s motor]
 
     def __post_init__(self) -> None:
         if self.kind not in exc.KINDS:
@@ -77,6 +78,8 @@ class Settings:
         if self.amplitude is not None and not (math.isfinite(self.amplitude)
                                                and self.amplitude > 0):
             raise ValueError(f'amplitude must be positive, got {self.amplitude!r}')
+        if not (math.isfinite(self.hold_drift) and self.hold_drift >= 0):
+            raise ValueError(f'hold_drift must be >= 0, got {self.hold_drift!r}')
         if any(not (0 < s < 1) for s in self.friction_speeds):
             raise ValueError(f'friction_speeds are fractions of max_velocity in (0, 1), '
                              f'got {self.friction_speeds!r}')
@@ -175,6 +178,31 @@ def friction_travel(settings: Settings, joint: JointParams) -> float:
         return 0.0
     v = max(settings.friction_speeds) * joint.max_velocity
     return v * (settings.friction_hold_s + settings.blend_s)
+
+
+def drift_excursion(settings: Settings, joint: JointParams) -> float:
+    """Link travel of a held axis under the mirrored drift: ``v T / (2 r)`` either way [rad]."""
+    return settings.hold_drift * settings.period_s / (2 * joint.gear_ratio)
+
+
+def precheck_held(settings: Settings, joints: Sequence[JointParams], index: int) -> None:
+    """Refuse a hold drift that would take a held axis beyond ``max_excursion`` or half
+    its speed limit."""
+    if settings.hold_drift <= 0:
+        return
+    reasons = []
+    for k, j in enumerate(joints):
+        if k == index:
+            continue
+        travel = drift_excursion(settings, j)
+        if travel > settings.max_excursion:
+            reasons.append(f'{j.name}: hold drift travel {travel:.3g} rad exceeds max_excursion '
+                           f'{settings.max_excursion:g} rad: lower hold_drift or the period')
+        if settings.hold_drift > settings.speed_margin * j.max_velocity * j.gear_ratio:
+            reasons.append(f'{j.name}: hold drift {settings.hold_drift:g} rad/s exceeds '
+                           f'{settings.speed_margin:g} x the motor speed limit')
+    if reasons:
+        raise RefusedError('; '.join(reasons))
 
 
 def precheck(settings: Settings, joint: JointParams, excitation: exc.Excitation,
@@ -283,7 +311,26 @@ class Run:
         self.schedule_v = np.concatenate(parts_v)   # motor reference speed [rad/s]
         self.schedule_phase = np.concatenate(phases).astype(int)
         self.excitation_start = len(parts_r[0])
+        precheck_held(s, self.joints, self.index)
+        self.schedule_held = self._held_drift(ne)
         return self.prediction
+
+    def _held_drift(self, n: int) -> np.ndarray:
+        """Reference speed of the held axes [rad/s motor] per tick (``Settings.hold_drift``):
+        ``+v`` then ``-v`` over each excitation period, the sign alternating from period to
+        period, so each held axis swings ``+-v T/2`` about its start and period ``p + 1``
+        mirrors period ``p``. The motors keep moving (no stick), the friction's sign is
+        constant over half periods, and everything odd in the drift (the friction's
+        steps, the ramps, the first-order pose change) cancels in the average of a pair."""
+        v = np.zeros((self.length, self.n_joints))
+        if self.settings.hold_drift <= 0:
+            return v
+        held = np.arange(self.n_joints) != self.index
+        half = np.concatenate([np.ones(n // 2), -np.ones(n - n // 2)])
+        for p in range(self.settings.periods):
+            a = self.excitation_start + p * n
+            v[a:a + n, held] = ((-1.0) ** p * self.settings.hold_drift * half)[:, None]
+        return v
 
     @property
     def length(self) -> int:
@@ -345,6 +392,7 @@ class Run:
         if not self.aborted and k < self.length:
             r = float(self.schedule_r[k])
             self._ref[self.index] += self.schedule_v[k] * self.period
+            self._ref += self.schedule_held[k] * self.period
         g = self.gains
         tau = g.kp * (self._ref - theta) - g.kd * speed + self.offset
         tau[self.index] += r
@@ -381,4 +429,5 @@ class Run:
                 'gear_ratio': self.joint.gear_ratio,
                 'blend_samples': max(1, round(self.settings.blend_s / self.period)),
                 'hold_samples': max(1, round(self.settings.friction_hold_s / self.period)),
+                'hold_drift': self.settings.hold_drift,
                 'abort_reason': self.abort_reason}
