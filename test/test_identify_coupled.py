@@ -166,7 +166,7 @@ def test_nominal_inertia_is_the_weighted_least_squares_of_the_ratio_line():
 
 def test_multi_input_result_goes_to_identified_yaml_and_back(tmp_path):
     """cli.write_multi_input: identified.yaml (nominal link_inertia from the poses, the
-    fitted J_m, K, D_s, the friction) read back and applied; a wide interval writes none."""
+    fitted J_m, K, D_s) read back and applied; a wide interval writes none."""
     from types import SimpleNamespace
 
     from fj_control.identify import cli, output
@@ -184,8 +184,8 @@ def test_multi_input_result_goes_to_identified_yaml_and_back(tmp_path):
     back = output.read_identified(tmp_path / 'identified.yaml')
     assert set(back) == {'axis2'}
     assert back['axis2'] == pytest.approx(dict(link_inertia=760.0, motor_inertia=0.0089,
-                                               stiffness=3.1e6, spring_damping=6100.0,
-                                               coulomb_friction=0.55), rel=1e-9)
+                                               stiffness=3.1e6, spring_damping=6100.0),
+                                          rel=1e-9)
     robot = output.apply_identified(load_robot(), back)
     assert robot.joints[1].link_inertia == pytest.approx(760.0)
     assert [r['pose'] for r in rows if r['parameter'] == 'link_inertia'] == [
@@ -213,9 +213,11 @@ def _coupled_run(true, pose, settings):
 @pytest.mark.timeout(900)
 def test_hold_drift_takes_coulomb_friction_out_of_the_multi_input_fit():
     """Axis 2 at pose iii of the coupled plant with Coulomb friction (the example true robot:
-    0.5 N m on axes 1-3, 1 N m on 4-6), the other axes' transmissions known: held still, their
-    motors stick (about half the ticks) and the friction taken out as F_c sign(w) is wrong
-    there, M_22 comes out 6 % low; with the mirrored hold drift (5 rad/s) within 1 %."""
+    0.5 N m on axes 1-3, 0.16, 0.16, 0.08 on 4-6), the other axes' transmissions known: held
+    still, their motors stick (about half the ticks) and the friction taken out as F_c sign(w) is wrong
+    there, and the fit of the axis's own J_m, K, D_s turns that error into M_22 6 % low;
+    with the mirrored hold drift (5 rad/s) within 2 %. With the excited axis's
+    transmission given as well, within 2 % with or without the drift."""
     from fj_control.identify import analysis
     from fj_control.identify.experiment import Settings
     from fj_control.identify.pose import model_inertia
@@ -231,6 +233,10 @@ def test_hold_drift_takes_coulomb_friction_out_of_the_multi_input_fit():
         ident = analysis.identify(data, config.joints[1])
         row, _ = coupled.from_run(data, ident, true.joints)
         ratios[drift] = row.link_inertia / m22
+        # the excited axis's transmission given too (no own fit): within 2 % either way
+        given, own = coupled.from_run(data, ident, true.joints, fit_own=False)
+        assert given.link_inertia == pytest.approx(m22, rel=0.02)
+        assert own['stiffness'] == true.joints[1].stiffness
         if drift == 0.0:   # the held axis 3 sticks
             steps = np.diff(data['motor_angles'][data['phase'] == 1][:, 2])
             assert np.mean(steps == 0) > 0.3

@@ -66,8 +66,9 @@ def parser() -> argparse.ArgumentParser:
                        help='fit weights: 1/sigma from the period scatter, or from coherence')
         s.add_argument('--identified', type=Path, action='append', default=[],
                        metavar='identified.yaml',
-                       help='identified values of other axes, applied over --params-file '
-                            '(repeatable; the coupled fit takes their transmissions from it)')
+                       help='identified values (identified.yaml of earlier runs), applied over '
+                            '--params-file (repeatable); the coupled fit takes the axes\' '
+                            'transmissions from them (the excited axis\'s too, if given)')
         s.add_argument('--hold-drift', type=float, default=None, metavar='RAD_S',
                        help='held axes\' reference speed [rad/s motor], +- over each period, '
                             'mirrored period to period, so their motors never stick '
@@ -156,9 +157,9 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
 def write_multi_input(out: Path, joint: str, config: RobotConfig, idents: list,
                       rows: list) -> bool:
     """Coupled arm at poses: identified.yaml from the multi-input fits (``coupled.py``):
-    ``link_inertia`` referred to the nominal pose by the model's inertia ratio, the excited
-    axis's ``J_m``, ``K``, ``D_s``, and the one-axis Coulomb friction; CSV rows per pose
-    (pose ``<label> multi-input``). Written only when every pose has a multi-input row
+    ``link_inertia`` referred to the nominal pose by the model's inertia ratio and the
+    excited axis's ``J_m``, ``K``, ``D_s`` (not the Coulomb friction: the constant-speed
+    segments on the arm read it 20-30 % high); CSV rows per pose (``<label> multi-input``). Written only when every pose has a multi-input row
     with ``M_ii`` within +-10 %; returns whether it was written."""
     from .coupled import identified_values
     from .pose import _model
@@ -182,10 +183,6 @@ def write_multi_input(out: Path, joint: str, config: RobotConfig, idents: list,
                                      **{k: (float('nan'),) * 2 for k in i.coupled_own}}))
     values, reasons = identified_values([i.coupled for _, i in fitted],
                                         [i.coupled_own for _, i in fitted], ratios)
-    friction = [i.values['coulomb_friction'] for _, i in fitted
-                if 'coulomb_friction' in i.values]
-    if friction:
-        values['coulomb_friction'] = float(np.mean(friction))
     if reasons:
         print('no identified.yaml written: ' + '; '.join(reasons))
         return False
@@ -199,8 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         config = load_robot(args.params_file)
+        given = set()      # joints whose identified values were passed with --identified
         for path in args.identified:
-            config = output.apply_identified(config, output.read_identified(path))
+            identified = output.read_identified(path)
+            config = output.apply_identified(config, identified)
+            given |= set(identified)
         true_robot = load_robot(args.true_params) if getattr(args, 'true_params', None) else None
         settings = settings_from(args)
         if args.joint not in config.names:
@@ -258,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
         if pose is not None and getattr(args, 'plant', '') == 'coupled':
             from .coupled import CoupledFitError, from_run
             try:
-                ident.coupled, ident.coupled_own = from_run(data, ident, config.joints)
+                ident.coupled, ident.coupled_own = from_run(
+                    data, ident, config.joints, fit_own=args.joint not in given)
             except CoupledFitError as exc:
                 print(f'fj-identify: no multi-input fit: {exc}', file=sys.stderr)
         pose_truth = truth

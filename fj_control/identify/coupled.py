@@ -219,19 +219,25 @@ def fit_link_row_own(data: dict, transmissions: Sequence[dict],
 BAND_FACTOR = 1.0
 
 
-def from_run(data: dict, ident, joints: Sequence, band_factor: float = BAND_FACTOR
-             ) -> tuple[LinkRow, dict]:
-    """The link row of the excited axis from a run record (:func:`fit_link_row_own`): its
-    transmission started from its own two-inertia fit ``ident``
-    (``analysis.Identification``: ``J_m``, ``K``, ``D_s``, Coulomb friction), ``B_m`` and
-    the other axes' from ``joints`` (the config, or their identified values); lines up to
-    ``band_factor`` times the identified resonance."""
+def from_run(data: dict, ident, joints: Sequence, band_factor: float = BAND_FACTOR,
+             fit_own: bool = True) -> tuple[LinkRow, dict]:
+    """The link row of the excited axis from a run record, lines up to ``band_factor``
+    times the identified resonance (``ident``: ``analysis.Identification``). The other
+    axes' transmissions come from ``joints`` (the config, or their identified values).
+    ``fit_own``: the excited axis's ``J_m``, ``K``, ``D_s`` fitted too
+    (:func:`fit_link_row_own`, started from its two-inertia fit ``ident``; ``B_m`` from
+    ``joints``); else taken from ``joints`` as well (:func:`fit_link_row`: its
+    transmission identified before, e.g. ``--identified``), which is the more accurate
+    when they are known (docs/identification.md)."""
     i = int(data['joint_index'])
     trans = [transmission(j) for j in joints]
+    f_r = float(ident.values['resonance_hz'])
+    band = (0.0, band_factor * f_r)
+    if not fit_own:
+        return fit_link_row(data, trans, band=band), {k: trans[i][k] for k in OWN}
     trans[i].update({k: float(ident.values[k]) for k in OWN + ('coulomb_friction',)
                      if k in ident.values})
-    f_r = float(ident.values['resonance_hz'])
-    return fit_link_row_own(data, trans, band=(0.0, band_factor * f_r))
+    return fit_link_row_own(data, trans, band=band)
 
 
 #: identified.yaml gets the multi-input result only if every pose's M_ii is this tight.
