@@ -142,6 +142,19 @@ def test_hold_drift_beyond_the_excursion_is_refused():
         Settings(joint='axis2', hold_drift=-1.0)
 
 
+
+def test_held_axis_at_a_position_limit_does_not_drift():
+    """Pose i has axis 5 at its limit (2.18166 rad): it is held still, the others drift."""
+    from fj_control.identify.experiment import Run, Settings
+    robot = load_robot()
+    run = Run(robot.joints, Settings(joint='axis2', hold_drift=5.0, friction_speeds=()))
+    run.prepare(PERIOD)
+    assert np.any(run.schedule_held[:, 4])
+    pose = np.array([0.0, -0.785398, 0.174533, 0.0, 2.181662, 0.0])
+    run.step(pose * np.array([j.gear_ratio for j in robot.joints]))
+    assert run.drift_skipped == ['axis5'] and not run.aborted
+    assert not np.any(run.schedule_held[:, 4]) and np.any(run.schedule_held[:, 2])
+
 def _row(m, half, index=1):
     mass = np.zeros(6)
     mass[index] = m
@@ -180,7 +193,7 @@ def test_multi_input_result_goes_to_identified_yaml_and_back(tmp_path):
                                   coupled_own=o, values={'coulomb_friction': 0.5 + 0.1 * k}))
               for k, (p, r, o) in enumerate(zip(poses, rho, own))]
     rows = []
-    assert cli.write_multi_input(tmp_path, 'axis2', load_robot(), idents, rows)
+    assert cli.write_multi_input(tmp_path, 'axis2', idents, rows)
     back = output.read_identified(tmp_path / 'identified.yaml')
     assert set(back) == {'axis2'}
     assert back['axis2'] == pytest.approx(dict(link_inertia=760.0, motor_inertia=0.0089,
@@ -192,7 +205,7 @@ def test_multi_input_result_goes_to_identified_yaml_and_back(tmp_path):
         'pose0 multi-input', 'pose1 multi-input']
     # one pose's interval +-20 %: nothing written, the old file removed
     idents[1][1].coupled = _row(760.0 * rho[1], 0.2 * 760.0 * rho[1])
-    assert not cli.write_multi_input(tmp_path, 'axis2', load_robot(), idents, [])
+    assert not cli.write_multi_input(tmp_path, 'axis2', idents, [])
     assert not (tmp_path / 'identified.yaml').exists()
 
 

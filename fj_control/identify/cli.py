@@ -154,13 +154,13 @@ def run_one(args, config: RobotConfig, true_robot: RobotConfig | None, settings:
     return run_sim(true_robot, config, settings, args.plant, pose, offset, record=record)
 
 
-def write_multi_input(out: Path, joint: str, config: RobotConfig, idents: list,
-                      rows: list) -> bool:
+def write_multi_input(out: Path, joint: str, idents: list, rows: list) -> bool:
     """Coupled arm at poses: identified.yaml from the multi-input fits (``coupled.py``):
     ``link_inertia`` referred to the nominal pose by the model's inertia ratio and the
     excited axis's ``J_m``, ``K``, ``D_s`` (not the Coulomb friction: the constant-speed
-    segments on the arm read it 20-30 % high); CSV rows per pose (``<label> multi-input``). Written only when every pose has a multi-input row
-    with ``M_ii`` within +-10 %; returns whether it was written."""
+    segments on the arm read it 20-30 % high); CSV rows per pose (``<label> multi-input``).
+    Written only when every pose has a multi-input row with ``M_ii`` within +-10 %;
+    returns whether it was written."""
     from .coupled import identified_values
     from .pose import _model
     from fj_control.core.robot_model import JOINTS
@@ -244,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         except RuntimeError as exc:      # no encoders, a run that never ends
             print(f'fj-identify: {exc}', file=sys.stderr)
             return 4
+        if getattr(run, 'drift_skipped', None):
+            print(f'hold drift: {", ".join(run.drift_skipped)} closer than the drift travel to '
+                  f'a position limit: held still')
         data = run.arrays()
         tag = f'{args.joint}' + (f'_pose{len(idents)}' if pose is not None else '')
         np.savez_compressed(out / f'run_{tag}.npz', **data)
@@ -284,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     all_ok = all(i.accepted for _, i in idents)
     multi = getattr(args, 'plant', '') == 'coupled' and poses[0] is not None
     if multi:
-        all_ok = write_multi_input(out, args.joint, config, idents, rows)
+        all_ok = write_multi_input(out, args.joint, idents, rows)
     elif all_ok and len(idents) == 1:
         output.write_identified(out / 'identified.yaml', {args.joint: accepted})
         print(f'wrote {out / "identified.yaml"}')

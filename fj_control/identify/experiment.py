@@ -280,6 +280,7 @@ class Run:
         self.tick = 0
         self._ref = None
         self._prev = None
+        self.drift_skipped: list[str] = []   # held axes too close to a limit to drift
 
     def prepare(self, period: float) -> Prediction:
         """Build the excitation and the schedule for ``period``; pre-check (may refuse)."""
@@ -331,6 +332,19 @@ class Run:
             a = self.excitation_start + p * n
             v[a:a + n, held] = ((-1.0) ** p * self.settings.hold_drift * half)[:, None]
         return v
+
+    def _drift_within_limits(self, theta: np.ndarray) -> None:
+        """At the first tick: a held axis whose start is closer than its drift travel to a
+        position limit does not drift (its column of the schedule zeroed, its name in
+        ``drift_skipped``)."""
+        for k, j in enumerate(self.joints):
+            if k == self.index or not np.any(self.schedule_held[:, k]):
+                continue
+            q0, travel = theta[k] / j.gear_ratio, drift_excursion(self.settings, j)
+            lo, hi = j.position_limits
+            if not lo + travel <= q0 <= hi - travel:
+                self.schedule_held[:, k] = 0.0
+                self.drift_skipped.append(j.name)
 
     @property
     def length(self) -> int:
@@ -386,6 +400,7 @@ class Run:
                 self.abort(f'refused: start angle {q0:.4g} rad is closer than max_excursion '
                            f'{margin:g} rad to the position limits [{lo:g}, {hi:g}]: move the '
                            f'axis')
+            self._drift_within_limits(theta)
         speed = (theta - self._prev) / self.period
         k = self.tick
         r = 0.0
