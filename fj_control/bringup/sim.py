@@ -59,6 +59,10 @@ METHOD_MODES = {
 #: The experiment's methods the controller node runs (the peers of fj_control.core.peers
 #: are offline only).
 ROS_METHODS = tuple(METHOD_MODES)
+#: robust_ff_coupled: mode robust_ff with the controller's ``coupled_feedforward`` option
+#: (the six-axis inverse model; on the path only: it needs the robot model's six joints).
+COUPLED_METHOD = 'robust_ff_coupled'
+PATH_ROS_METHODS = ROS_METHODS + (COUPLED_METHOD,)
 START_TICKS = 100            # the trajectory starts at tick 100 (t = 0.1 s at 1 kHz)
 LOCKSTEP_WATCHDOG_S = 30.0   # steady-time watchdog in lockstep runs: outlasts process stalls (a cold
                              # numba compile held a fresh clone 3 s; identify uses 60 s)
@@ -291,8 +295,8 @@ def path_message(names: Sequence[str], ref, start_ns: int) -> JointTrajectory:
                                     start_time_ns=start_ns)
 
 
-def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_METHODS,
-             offline: bool = True, cache_file: Path | None = None) -> list[dict]:
+def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=PATH_ROS_METHODS,
+             offline: bool = True, cache_file: Path | None = None, path=None) -> list[dict]:
     """Sec. 4.2 through the ROS nodes (lockstep), beside the offline run of the same cases.
 
     Per method: the gain server at the start-pose design ratios ``M_ii(q_0)/link_inertia``
@@ -303,6 +307,14 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
     JointTrajectory, and the tool path error comes from the true link angles of
     LINK_STATE_TRUE, as offline. With ``offline`` each row also carries the offline errors
     and the relative differences [%]. Writes ``out/path_ros.csv`` when ``out`` is given.
+
+    ``robust_ff_coupled``: the controller in mode robust_ff with ``coupled_feedforward``
+    (``core.coupled_servo``), sent the dense points of its own C^4 reference of the path
+    (``experiments.path.coupled.smooth_path_trajectory``, as ``fj-experiment path``); the
+    node takes jerk and snap from the points' quintic segments, and so does its offline run
+    here (``simulate_coupled(..., derivatives='trajectory')``); the row also carries
+    ``offline_exact_max_path_error_mm`` / ``_rms_`` (the offline run with the reference's own
+    jerk and snap, ``path.csv``'s row). ``path``: the path (default the sec. 4.2 rectangle).
     """
     from fj_control.experiments import path as pe
     from fj_control.core.gravity import GRAVITY_AXES
@@ -310,8 +322,9 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
     robot = robot or load_robot()
     joints = robot.joints
     model = RobotModel()
-    path = pe.RoundedRectangle()
+    path = path or pe.RoundedRectangle()
     ref = pe.path_trajectory(model, joints, path, robot.controller.period)
+    smooth = None
     ratios = pe.design_ratios(model, joints, ref.q[0])
     books = [ex.GainBook(j, robot.controller) for j in joints]
     distance = pe.PathDistance(path)
@@ -320,23 +333,41 @@ def ros_path(out: Path | None, robot: RobotConfig | None = None, methods=ROS_MET
         cache_file = Path(out) / 'gain_schedule_path_ros.json'
     rows = []
     for method in methods:
-        mode, exact = METHOD_MODES[method]
+        coupled = method == COUPLED_METHOD
+        mode, exact = ('robust_ff', False) if coupled else METHOD_MODES[method]
         exact_gains = [b.gain('exact', float(r)) for b, r in zip(books, ratios)] if exact else None
         controller_params, gain_params = lockstep_params(robot, ratios, exact_gains, cache_file)
         controller_params.append(Parameter('gravity_axes', value=list(GRAVITY_AXES)))
+        method_ref = ref
+        if coupled:       # its own C^4 reference of the same path, as fj-experiment path
+            smooth = smooth or pe.smooth_path_trajectory(model, joints, path,
+                                                         robot.controller.period)
+            method_ref = smooth
+            controller_params.append(Parameter('coupled_feedforward', value=True))
         plant_params = [Parameter('plant_model', value='coupled'),
-                        Parameter('initial_position', value=[float(v) for v in ref.q[0]])]
-        link, _ = run_lockstep(robot, mode, path_message(robot.names, ref, start_ns),
-                               len(ref.t), start_ns, [float(r) for r in ratios],
+                        Parameter('initial_position',
+                                  value=[float(v) for v in method_ref.q[0]])]
+        link, _ = run_lockstep(robot, mode, path_message(robot.names, method_ref, start_ns),
+                               len(method_ref.t), start_ns, [float(r) for r in ratios],
                                controller_params, plant_params, gain_params, what=method)
         error = distance(pe.tool_points(model, link))
         row = {'method': method, 'max_path_error_mm': 1e3 * float(error.max()),
                'rms_path_error_mm': 1e3 * float(np.sqrt(np.mean(error ** 2))),
-               'duration_s': ref.duration}
-        if offline:
+               'duration_s': method_ref.duration}
+        if offline and coupled:
+            link_off, _ = pe.simulate_coupled(smooth, model, joints, robot, ratios,
+                                              derivatives='trajectory')
+            error_off = distance(pe.tool_points(model, link_off))
+            exact_link, _ = pe.simulate_coupled(smooth, model, joints, robot, ratios)
+            exact_error = distance(pe.tool_points(model, exact_link))
+            row['offline_exact_max_path_error_mm'] = 1e3 * float(exact_error.max())
+            row['offline_exact_rms_path_error_mm'] = 1e3 * float(
+                np.sqrt(np.mean(exact_error ** 2)))
+        elif offline:
             link_off, _ = pe.simulate_path(method, ref, model, joints, robot, ratios, books,
                                            pose_gain=False)
             error_off = distance(pe.tool_points(model, link_off))
+        if offline:
             row['offline_max_path_error_mm'] = 1e3 * float(error_off.max())
             row['offline_rms_path_error_mm'] = 1e3 * float(np.sqrt(np.mean(error_off ** 2)))
             for key in ('max', 'rms'):
@@ -425,8 +456,8 @@ def main(argv: list[str] | None = None) -> int:
     path = sub.add_parser('path', help='sec. 4.2 path through the ROS nodes (coupled plant)')
     path.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     path.add_argument('--config', type=Path, default=None, help='robot YAML')
-    path.add_argument('--methods', nargs='+', default=list(ROS_METHODS),
-                      choices=list(ROS_METHODS))
+    path.add_argument('--methods', nargs='+', default=list(PATH_ROS_METHODS),
+                      choices=list(PATH_ROS_METHODS))
     path.add_argument('--no-offline', action='store_true',
                       help='skip the offline run of the same cases (no comparison)')
     args = parser.parse_args(argv)
@@ -441,6 +472,12 @@ def main(argv: list[str] | None = None) -> int:
         print('# sec. 4.2 path through ROS (lockstep, coupled plant, gravity feedforward on '
               'every axis) against the offline run of the same cases (pose_gain off)\n')
         print(path_table(rows))
+        for r in rows:
+            if 'offline_exact_max_path_error_mm' in r:
+                print(f"\n{r['method']}: offline with the reference's own jerk and snap "
+                      f"(path.csv) max {r['offline_exact_max_path_error_mm']:.3f} mm, RMS "
+                      f"{r['offline_exact_rms_path_error_mm']:.3f} mm; through ROS and in the "
+                      f"offline run above both are taken from the trajectory's quintic segments")
         print(f'\n{len(rows)} methods in {time.perf_counter() - start:.1f} s; table in '
               f'{args.out / "path_ros.csv"}')
         return 0

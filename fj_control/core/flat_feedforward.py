@@ -43,6 +43,7 @@ split. Pure core: numpy and pinocchio only.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -133,6 +134,7 @@ class FlatFeedforward:
             self._model.gravity = pinocchio.Motion.Zero()
         self._data = self._model.createData()
         self.step = float(step)
+        self._offsets = np.array([n * self.step for n in (-2, -1, 0, 1, 2)])[:, None]
 
         def column(name):
             return np.array([getattr(j, name) for j in joints], dtype=float)
@@ -156,17 +158,18 @@ class FlatFeedforward:
                                                    np.asarray(q, float)).copy()
 
     def _along(self, q, v, a, j, s):
-        """``tau_s`` and ``g`` at ``tau = -2h, -h, 0, h, 2h`` along the Taylor polynomial."""
-        h = self.step
-        out, grav = [], []
-        for n in (-2, -1, 0, 1, 2):
-            t = n * h
-            qt = q + t * (v + t * (a / 2 + t * (j / 6 + t * s / 24)))
-            vt = v + t * (a + t * (j / 2 + t * s / 6))
-            at = a + t * (j + t * s / 2)
-            out.append(self.link_torque(qt, vt, at) + self.bl * vt)
-            grav.append(self.gravity(qt))
-        return np.array(out), np.array(grav)
+        """``tau_s`` and ``g`` (5, N) at ``tau = -2h, -h, 0, h, 2h`` along the Taylor
+        polynomial (the five points at once; pinocchio called on each row)."""
+        t = self._offsets
+        qt = q + t * (v + t * (a / 2 + t * (j / 6 + t * s / 24)))
+        vt = v + t * (a + t * (j / 2 + t * s / 6))
+        at = a + t * (j + t * s / 2)
+        spring, grav = np.empty_like(qt), np.empty_like(qt)
+        model, data = self._model, self._data
+        for n in range(len(t)):
+            spring[n] = pinocchio.rnea(model, data, qt[n], vt[n], at[n])
+            grav[n] = pinocchio.computeGeneralizedGravity(model, data, qt[n])
+        return spring + self.bl * vt, grav
 
     def _derivatives(self, f):
         """Five-point value, first and second derivative of samples at -2h..2h."""
@@ -180,10 +183,13 @@ class FlatFeedforward:
     def reference(self, q, qd, qdd, qddd, qdddd) -> FlatReference:
         """Motor reference and torque that make the link follow ``q_d`` (module docstring)."""
         q, v, a, j, s = (np.asarray(x, dtype=float) for x in (q, qd, qdd, qddd, qdddd))
-        for x in (q, v, a, j, s):
-            if x.shape != self.r.shape or not np.all(np.isfinite(x)):
-                raise ValueError(f'reference needs {len(self.r)} finite values per derivative,'
-                                 f' got {x!r}')
+        shape = self.r.shape
+        if not (q.shape == v.shape == a.shape == j.shape == s.shape == shape
+                and math.isfinite(q.sum() + v.sum() + a.sum() + j.sum() + s.sum())):
+            for x in (q, v, a, j, s):       # the slow check only when the quick one fails
+                if x.shape != shape or not np.all(np.isfinite(x)):
+                    raise ValueError(f'reference needs {len(self.r)} finite values per '
+                                     f'derivative, got {x!r}')
         spring, gravity = self._along(q, v, a, j, s)
         tau, tau1, tau2 = self._derivatives(spring)
         g, g1, _ = self._derivatives(gravity)

@@ -531,6 +531,18 @@ class Servo:
                         f'({allowed[i] / self.r[i]:.6g} rad)')
         return ''
 
+    def _control_step(self, angle: np.ndarray, ref: ReferenceSample, ref_ns: int) -> np.ndarray:
+        """The controller's torque (N,) for the encoder ``angle`` and the reference ``ref``
+        sampled at ``ref_ns`` (``core.coupled_servo`` replaces this)."""
+        if self.gravity is None:
+            return self.controller.step(angle, ref.position, ref.velocity, ref.acceleration,
+                                        ref.jerk)
+        # as experiments.path's gravity='drive': the total is limited, and the observer and
+        # anti-windup see the controller's share of what was applied
+        g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration, ref.jerk)
+        return self.controller.step(angle, g.position, g.velocity, g.acceleration, g.jerk,
+                                    torque_offset=g.torque)
+
     def on_encoder(self, stamp_ns: int, motor_angle, now: float,
                    clock_ns: int | None = None) -> tuple[TickOutput | None, str]:
         """One control step for the encoder sample ``motor_angle`` (N,) stamped ``stamp_ns``.
@@ -581,16 +593,9 @@ class Servo:
         self.last_stamp_ns = stamp_ns
         self.counters['ticks'] += 1
         # the reference at the time this tick's torque acts
-        ref = self.reference.sample(stamp_ns + self.transport_delay * self.period_ns)
-        if self.gravity is None:
-            raw = self.controller.step(angle, ref.position, ref.velocity,
-                                       ref.acceleration, ref.jerk)
-        else:    # as experiments.path's gravity='drive': the total is limited, and the
-            # observer and anti-windup see the controller's share of what was applied
-            g = self.gravity.reference(ref.position, ref.velocity, ref.acceleration,
-                                       ref.jerk)
-            raw = self.controller.step(angle, g.position, g.velocity, g.acceleration,
-                                       g.jerk, torque_offset=g.torque)
+        ref_ns = stamp_ns + self.transport_delay * self.period_ns
+        ref = self.reference.sample(ref_ns)
+        raw = self._control_step(angle, ref, ref_ns)
         torque, bad = sanitise_torque(raw, self.limit)
         if bad.any() or self.controller.fault.any():
             joints = [self.names[i] for i in np.flatnonzero(bad | self.controller.fault)]

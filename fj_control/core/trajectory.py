@@ -435,6 +435,22 @@ class TrajectorySampler:
         c = self._jerk_poly[k] if k else self._first_jerk
         return (c[2] * tau + c[1]) * tau + c[0]
 
+    def snap(self, t: float) -> np.ndarray:
+        """Reference snap (fourth derivative, N,) at absolute time ``t``: the segment
+        polynomial's ``24 c4 + 120 c5 tau``.
+
+        Same boundary cases as :meth:`jerk`; zero for cubic segments. For the quintic
+        segments of dense (p, v, a) points this is what the points allow of the snap of the
+        motion they sample (``robust_ff_coupled`` needs it, ``core.coupled_servo``).
+        """
+        t = float(t)
+        if t < self._start_time or t >= self._end_time or self._degree < 4:
+            return np.zeros(self._n)
+        k = bisect_right(self._starts, t) - 1
+        tau = t - self._starts[k]
+        c = self._poly[k] if k else self._first       # (6, 3, N): column 0 the coefficients
+        return 24.0 * c[4, 0] + 120.0 * c[5, 0] * tau
+
     def sample_many(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised :meth:`sample` at times ``ts`` (K,); returns three (K, N) arrays."""
         ts = np.atleast_1d(np.asarray(ts, dtype=float))

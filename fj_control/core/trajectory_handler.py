@@ -212,5 +212,13 @@ class TrajectoryHandler:
         zero = np.zeros(self.n)
         return ReferenceSample(self._hold.copy(), zero, zero.copy(), zero.copy())
 
+    def snap(self, t_ns: int) -> np.ndarray:
+        """Snap (N,) of the active trajectory at tick ``t_ns`` (its segment polynomial's fourth
+        derivative, ``TrajectorySampler.snap``), zero while holding. Call after
+        :meth:`sample` for the same tick (which activates and ends trajectories)."""
+        if self._active is None:
+            return np.zeros(self.n)
+        return self._active.snap((int(t_ns) - self._active_start_ns) / NS_PER_S)
+
 
 # ------------------------------------------------------------------- watchdog ---

@@ -42,6 +42,7 @@ from fj_control.core.servo import (MODES, GainUpdate, Servo, ServoSettings, Watc
                                    prepare_points)
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes.trajectory_intake import TrajectoryIntake
+from fj_control.nodes.coupled_option import make_servo    # robust_ff_coupled (issue 15)
 from fj_control.nodes import (LIVE_RANGES, declare_robot, declare_robot_model, descriptor,
                               run_node)
 from fj_msgs_py import qos, topics
@@ -153,7 +154,7 @@ class ControllerNode(Node):
         settings = ServoSettings.from_controller(
             self.robot.controller, mode=mode, robust_gain_override=tuple(override or ()),
             redesign_threshold=threshold, watchdog_periods=periods, **margins)
-        self.servo = Servo(self.robot, settings, gravity=gravity, transport_delay=delay)
+        self.servo = make_servo(self, settings, gravity, delay, build_model)  # issue 15
 
         names = self.robot.names
         self._names = NameIndex(names)

@@ -39,6 +39,7 @@ from ...core.flat_feedforward import FlatFeedforward
 from ...core.joint_controller import design_joint
 from ...core.params import JointParams, RobotConfig
 from ...core.robot_model import RobotModel
+from ...core.trajectory import TrajectoryPoints, TrajectorySampler
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from .geometry import PATH_STEP, PathDistance, RoundedRectangle
 from .reference import (FINE, HOLD, PathSample, PathTrajectory, _moving_average, joint_path,
@@ -147,6 +148,32 @@ def reference_snap(ref: PathTrajectory) -> np.ndarray:
         2.0 * SNAP_STEP)
 
 
+DERIVATIVES = ('exact', 'trajectory')
+
+
+def move_points(ref: PathTrajectory) -> TrajectoryPoints:
+    """The reference as dense trajectory points every period (p, v, a) up to the first sample
+    at rest: what ``fj-sim path`` sends the controller node (``bringup.sim.path_message``)."""
+    n_move = max(1, math.ceil(ref.duration / ref.period - 1e-9))
+    k = np.arange(min(n_move + 1, len(ref.t)))
+    return TrajectoryPoints(ref.t[k], ref.q[k], ref.qd[k], ref.qdd[k])
+
+
+def trajectory_reference(ref: PathTrajectory) -> SmoothPathTrajectory:
+    """``ref`` as the controller node sees it: :func:`move_points` joined by the quintic
+    segments of ``core.trajectory`` (``TrajectorySampler``, the code the node runs), sampled
+    at ``ref.t``: position, velocity and acceleration are the points' own on the grid, jerk
+    and snap those of the segment polynomials (``core.coupled_servo``)."""
+    sampler = TrajectorySampler(move_points(ref), 0.0, ref.q[0])
+    q, qd, qdd, qddd, qdddd = (np.empty_like(ref.q) for _ in range(5))
+    for i, t in enumerate(ref.t):
+        q[i], qd[i], qdd[i] = sampler.sample(t)
+        qddd[i], qdddd[i] = sampler.jerk(t), sampler.snap(t)
+    return SmoothPathTrajectory(t=ref.t, s=ref.s, sd=ref.sd, sdd=ref.sdd, q=q, qd=qd, qdd=qdd,
+                                qddd=qddd, duration=ref.duration, stretch=ref.stretch,
+                                evaluator=None, qdddd=qdddd)
+
+
 def coupled_controller(joints: Sequence[JointParams], robot: RobotConfig, ratios,
                        design: CoupledDesign = COUPLED_DESIGN) -> CoupledTrackingController:
     """robust_ff's tracking design with the disturbance observer per axis at ``ratios``
@@ -160,9 +187,17 @@ def coupled_controller(joints: Sequence[JointParams], robot: RobotConfig, ratios
 
 
 def simulate_coupled(ref: PathTrajectory, model: RobotModel, joints, robot: RobotConfig,
-                     ratios, design: CoupledDesign = COUPLED_DESIGN
+                     ratios, design: CoupledDesign = COUPLED_DESIGN, derivatives: str = 'exact'
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """robust_ff_coupled along ``ref`` on the coupled plant; link angles and torques (n, 6)."""
+    """robust_ff_coupled along ``ref`` on the coupled plant; link angles and torques (n, 6).
+
+    ``derivatives``: ``'exact'`` the reference's own (jerk, and snap by
+    :func:`reference_snap`), or ``'trajectory'`` those the controller node takes from the
+    quintic segments of the reference's dense points (:func:`trajectory_reference`)."""
+    if derivatives not in DERIVATIVES:
+        raise ValueError(f'derivatives must be one of {DERIVATIVES}, got {derivatives!r}')
+    if derivatives == 'trajectory':
+        ref = trajectory_reference(ref)
     ctrl = coupled_controller(joints, robot, ratios, design)
     feedforward = FlatFeedforward(model, joints)
     plant = CoupledRobotPlant(joints, model, robot.controller.period)
