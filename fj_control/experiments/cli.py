@@ -2,7 +2,8 @@
 
 ``fj-experiment joint-step --out DIR`` runs the sec. 4.1 grid (:mod:`.grid`),
 ``fj-experiment path --out DIR`` the sec. 4.2 six-axis path (:mod:`.path`),
-``fj-experiment tune-robust`` the sweep of the robust method's lambda and D (:mod:`.tuning`).
+``fj-experiment tune-robust`` the sweep of the robust method's lambda and D (:mod:`.tuning`),
+``fj-experiment corners`` the bars of issue 15 item 3 over the 45 cases (:mod:`.corners`).
 Exit status: 0 done, 1 the run failed (one line on stderr), 2 bad usage (docs/commands.md).
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ EPILOG = '''examples:
   fj-experiment joint-step --methods conventional robust --poses 0.5 2 --no-figures
   fj-experiment path --out results/path --methods robust_ff ppi_ff
   fj-experiment tune-robust --slopes 30 40 --weights-d 60 80
+  fj-experiment corners --methods robust_ff robust_ff_adaptive
 
 exit status: 0 done, 1 the run failed, 2 bad usage'''
 
@@ -77,6 +79,9 @@ def parser() -> argparse.ArgumentParser:
     tune.add_argument('--weights-d', type=_positive, nargs='+', default=None, help='D values')
     sub.add_parser('path', add_help=False,
                    help='sec. 4.2: six-axis rectangle path on the coupled plant (see path --help)')
+    sub.add_parser('corners', add_help=False,
+                   help='robust_ff and robust_ff_adaptive against the bars of issue 15 item 3 '
+                        'over the 45 sec. 4.1 cases (see corners --help)')
     return top
 
 
@@ -86,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ['path']:
         from .path import main_path     # the path's modules load only for this command
         return main_path(argv[1:])
+    if argv[:1] == ['corners']:         # issue 15 item 3's bars over the 45 cases
+        from .corners import main as main_corners
+        return main_corners(argv[1:])
     top = parser()
     args = top.parse_args(argv)         # bad usage: argparse exits with status 2
     try:
