@@ -6,7 +6,8 @@ the closed loop on the coupled six-axis plant along the dense points of the C^4 
 reference (a short path, 0.3 m x 0.4 m), the plant step not timed. Rows:
 
 * ``robust_ff``: the plain servo in mode robust_ff with the gravity feedforward on every
-  joint (the compiled tick when numba is there), as ``fj-sim path`` runs it;
+  joint (the compiled tick when numba is there, loaded before timing), as ``fj-sim path``
+  runs it;
 * ``robust_ff_coupled``: :class:`~fj_control.core.coupled_servo.CoupledServo` (the node's
   ``coupled_feedforward``), and its two parts timed alone on the same inputs: the inverse
   model (``FlatFeedforward.controller_reference``: five RNEA and five gravity evaluations)
@@ -23,6 +24,7 @@ import time
 
 import numpy as np
 
+from fj_control.core import kernels
 from fj_control.core.coupled_servo import CoupledServo
 from fj_control.core.gravity import GRAVITY_AXES, GravityFeedforward
 from fj_control.core.params import load_robot
@@ -56,6 +58,9 @@ def run(ticks: int | None = None) -> list[tuple[str, float, float, float]]:
     if reason:
         raise RuntimeError(reason)
     period_ns = round(robot.controller.period * 1e9)
+    if kernels.choose_kernel() == 'numba':       # robust_ff's compiled tick, loaded first
+        kernels.CONTROLLER_TICK.start()
+        kernels.CONTROLLER_TICK.get(wait=True)
     rows = []
     parts = {}
     for name in ('robust_ff', 'robust_ff_coupled'):

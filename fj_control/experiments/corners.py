@@ -18,11 +18,12 @@ miss, per method. Deterministic.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from typing import Callable, Sequence
 
-from ..core.params import load_robot
+from ..core.params import load_robot, validate_controller
 from .grid import ERRORS, RATIOS, joint_step
 
 DEFAULT_METHODS = ('robust_ff', 'robust_ff_adaptive')
@@ -89,11 +90,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--methods', nargs='+', default=list(DEFAULT_METHODS),
                         choices=['robust_ff', 'robust_ff_adaptive', 'robust', 'ppi_ff',
                                  'robust_aggressive', 'shaper_zv', 'shaper_zvd'])
+    parser.add_argument('--ff-weight-d', type=float, default=None,
+                        help="robust_ff's D (ControllerParams.ff_weight_d; default the config's)"
+                             ': a remedy to try (a smaller D moves the slow s-loop pair up)')
+    parser.add_argument('--disturbance-pole', type=float, default=None,
+                        help='disturbance observer pole / resonance (ControllerParams.'
+                             "disturbance_pole; default the config's)")
     args = parser.parse_args(argv)
     try:
         robot = load_robot(args.config)
+        changes = {name: value for name, value in (('ff_weight_d', args.ff_weight_d),
+                                                   ('disturbance_pole', args.disturbance_pole))
+                   if value is not None}
+        if changes:
+            controller = dataclasses.replace(robot.controller, **changes)
+            reason = validate_controller(controller)
+            if reason:
+                raise ValueError(reason)
+            robot = dataclasses.replace(robot, controller=controller)
     except (OSError, ValueError) as exc:
-        parser.exit(2, f'fj-experiment corners: error: --config: {exc}\n')
+        parser.exit(2, f'fj-experiment corners: error: {exc}\n')
     methods = tuple(dict.fromkeys(args.methods))
     start = time.perf_counter()
     try:
@@ -103,8 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     cases = len(RATIOS) * len(ERRORS) ** 2
     counts = count(rows, methods, robot.joints[0].torque_limit)
+    c = robot.controller
     print(f'# issue 15 item 3: bars over the {cases} sec. 4.1 cases (pose J/J_nom, inertia '
-          f'error, stiffness error)\n')
+          f'error, stiffness error); robust_ff D = {c.ff_weight_d:g}, disturbance pole '
+          f'{c.disturbance_pole:g} x resonance\n')
     print(table(counts, cases))
     for method in methods:
         missed = counts[method]['all bars'][1]
