@@ -17,9 +17,13 @@ controller:
     # infeasible one (reject | scale: slow it down), and the shortest interval between two
     # applied gains messages (newer ones are coalesced)
     max_trajectory_points: 50000
-    # trajectories are taken off DDS by a child process (process) so that a huge message
-    # never holds the controller's interpreter (docs/safety.md); thread = in this process
+    # trajectories, FollowJointTrajectory goals and gains are taken off DDS by a child
+    # process (process) so that a huge message never holds the controller's interpreter
+    # (docs/safety.md); thread = in this process
     trajectory_intake: process
+    # mode robust_ff with the six-axis inverse model fed forward (robust_ff_coupled,
+    # docs/coupled_feedforward.md); needs every joint in the model and gravity on all of them
+    coupled_feedforward: false
     infeasible: reject
     gains_interval: 0.01
     # plausible encoders: a sample outside position_limits +- encoder_limit_margin [rad link]

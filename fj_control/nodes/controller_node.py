@@ -39,7 +39,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from fj_control.core.preparation import TRAJECTORY, PreparationWorker
-from fj_control.core.servo import (MODES, GainUpdate, Servo, ServoSettings, Watchdog,
+from fj_control.core.servo import (MODES, GainUpdate, ServoSettings, Watchdog,
                                    prepare_points)
 from fj_control.core.trajectory import TrajectoryPoints
 from fj_control.nodes.trajectory_intake import TrajectoryIntake
