@@ -208,9 +208,20 @@ def bench_table(bench: dict) -> dict[str, Cells]:
             f"encoder→torque p50 {b['ros_loop_latency_p50_ms']:.2f} ms, p99 {b['ros_loop_latency_p99_ms']:.2f} ms; "
             f"{b['ros_loop_late_periods']:,} late of {b['ros_loop_periods']:,} periods", None],
         'lockstep over ROS, 6 joints': [f"{b['lockstep_ros_realtime_factor']:.1f}× real time", None],
-        'offline, 6 joints, tick by tick': [f"{b['offline_realtime_factor']:.1f}× real time", None],
+        'offline, 6 joints': [f"{b['offline_fused_realtime_factor']:.0f}× real time fused, "
+                              f"{b['offline_realtime_factor']:.0f}× tick by tick", None],
         'offline six-axis coupled robot': [f"{b['robot_coupled_realtime_factor']:.1f}× real time", None],
         'robust-gain LMI / gain lookup': [f"{b['lmi_solve_ms_median']:.1f} ms / {b['gain_lookup_us_median']:.2f} µs", None],
+        'CAN layout, composed (shipped), 1 kHz': [
+            f"tick p99 {b['can_loop_composed_tick_p99_ms']:.1f} ms, {b['can_loop_composed_tick_late_periods']:,} "
+            f"late of {b['can_loop_composed_periods']:,}; floor p99 {b['floor_can_p99_ms']:.2f} ms, "
+            f"{b['floor_can_late_periods']:,} late of {b['floor_can_periods']:,}", None],
+        'gain server start, cache warm': [
+            f"{b['gain_server_first_gains_warm_s']:.2f} s (cold {b['gain_server_first_gains_cold_s']:.0f} s)", None],
+        'torque gap, 100k-point trajectory / goal': [
+            f"{b['safety_gap_process_200000_100000_points_periods']:.0f} / "
+            f"{b['safety_gap_process_200000_action_goal_100000_points_periods']:.0f} periods; "
+            f"quiet {b['safety_gap_process_200000_quiet_periods']:.0f}", None],
     }
 
 

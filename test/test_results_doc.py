@@ -86,12 +86,14 @@ def test_performance_table_matches_bench_results(texts):
     """The README's performance table against the committed bench/results.json."""
     bench = json.loads(doc.BENCH_FILE.read_text(encoding='utf-8'))
     tables = doc.render(bench=bench)
-    assert list(tables) == ['readme-bench'] and len(tables['readme-bench']) == 6
+    assert list(tables) == ['readme-bench'] and len(tables['readme-bench']) == 9
     assert doc.mismatches(texts['README.md'], tables) == []
+    median = bench['core_step_6j_us_median']
     bench['core_step_6j_us_median'] *= 2
+    p99 = f"p99 {bench['core_step_6j_us_p99']:.0f} µs"
     assert doc.mismatches(texts['README.md'], doc.render(bench=bench)) == [
-        "readme-bench/core step, 6 joints/column 2: file '24.3 µs median, p99 57 µs', "
-        "results '48.5 µs median, p99 57 µs'"]
+        f"readme-bench/core step, 6 joints/column 2: file '{median:.1f} µs median, {p99}', "
+        f"results '{2 * median:.1f} µs median, {p99}'"]
     assert doc.parse(texts['README.md'], 'readme-bench')['core step, 6 joints'][1] == '≤ 50 µs: **met**'
 
 
