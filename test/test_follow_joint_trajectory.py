@@ -60,6 +60,9 @@ class Rig:
         self.stamp = BASE
         self.states, self.torques = [], []
         self.feedback = []
+        self._goal_ids, self.decided, self.sent = {}, set(), 0
+        if INTAKE == 'process':
+            self._record_decisions()
         self.tick()
 
     def tick(self):
@@ -79,7 +82,21 @@ class Rig:
         handle = future.result()
         assert handle.accepted
         self.handle = handle
-        return handle.get_result_async()
+        result = handle.get_result_async()
+        self._goal_ids[id(result)] = bytes(handle.goal_id.uuid)
+        self.sent += 1
+        return result
+
+    def _record_decisions(self):
+        """With the server in the intake child, the result reaches the client one hop (and
+        some wall time) after the controller decided: note the tick of the decision."""
+        server = self.ctrl.follow_joint_trajectory
+        finish = server._finish
+
+        def recording(goal, *args, **kwargs):
+            finish(goal, *args, **kwargs)
+            self.decided.add(bytes(goal.handle.goal_id))
+        server._finish = recording
 
     def wait(self, result):
         """The result without ticking (rejections: decided in the worker)."""
@@ -87,9 +104,14 @@ class Rig:
         return result.result()
 
     def run(self, result, max_ticks=3000):
-        """Tick until ``result`` is done; (response, ticks it took)."""
+        """Tick until ``result`` is done (with the server in the child: until the controller
+        decided it); (response, ticks it took)."""
         ticks = 0
+        goal_id = self._goal_ids.get(id(result))
         while not result.done():
+            if INTAKE == 'process' and goal_id in self.decided:
+                self.tick()            # in process the result comes with the next spin
+                return self.wait(result), ticks + 1
             assert ticks < max_ticks, 'no result'
             self.tick()
             ticks += 1
@@ -97,9 +119,11 @@ class Rig:
         return result.result(), ticks
 
     def settle(self):
-        """Until the preparation workers are idle and the goal is applied."""
-        self.ros.spin_until(lambda: self.ctrl.preparation_idle
-                            and self.ctrl.follow_joint_trajectory.idle, 'the workers')
+        """Until every goal sent has reached the controller (from the intake child, when it
+        hosts the server), the preparation workers are idle and the goal is applied."""
+        server = self.ctrl.follow_joint_trajectory
+        self.ros.spin_until(lambda: server.counters['goals_received'] >= self.sent
+                            and self.ctrl.preparation_idle and server.idle, 'the workers')
 
     def reference(self):
         return np.array(self.states)[:, :, 0]

@@ -152,16 +152,19 @@ def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
     path = tmp_path / 'sim.mcap'
     fj_sim = Path(sys.executable).with_name('fj-sim')
     probe = rclpy.create_node('tick_counter', context=context)
-    ticks = []
+    ticks, diagnostics = [], []
     probe.create_subscription(Clock, topics.CLOCK, ticks.append, qos.CLOCK)
+    from diagnostic_msgs.msg import DiagnosticArray     # (published every second: with the
+    probe.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,  # schedule cache warm,
+                              diagnostics.append, qos.DIAGNOSTICS)  # 100 ticks come sooner)
     proc = subprocess.Popen([str(fj_sim), 'run', '--record', str(path)], cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env=dict(os.environ, PYTHONUNBUFFERED='1'))
     try:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(probe)
-        assert _spin_until(executor, lambda: len(ticks) >= 100 or proc.poll() is not None,
-                           max_rounds=6000), 'fj-sim did not tick'
+        assert _spin_until(executor, lambda: (len(ticks) >= 100 and diagnostics)
+                           or proc.poll() is not None, max_rounds=6000), 'fj-sim did not tick'
         assert proc.poll() is None
     finally:
         proc.send_signal(signal.SIGINT)
