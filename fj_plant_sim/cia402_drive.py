@@ -128,6 +128,40 @@ def factory_dictionary(joint, heartbeat_period: float) -> dict[tuple[int, int], 
     return od
 
 
+class ObjectDictionary(dict):
+    """A drive's object dictionary ``{(index, sub): value}``; :attr:`version` counts the
+    writes, so what is derived from it (the PDO layouts, the watchdog times) is cached
+    until the next write (the simulated cycle reads them ~50 times per SYNC)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.version = 0
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self.version += 1
+
+    def __delitem__(self, key) -> None:
+        super().__delitem__(key)
+        self.version += 1
+
+    def update(self, *args, **kwargs) -> None:
+        super().update(*args, **kwargs)
+        self.version += 1
+
+    def pop(self, *args):
+        self.version += 1
+        return super().pop(*args)
+
+    def setdefault(self, key, default=None):
+        self.version += 1
+        return super().setdefault(key, default)
+
+    def clear(self) -> None:
+        super().clear()
+        self.version += 1
+
+
 class Plant(Protocol):
     """What the drives need of a plant (vectorised over the N joints)."""
 
@@ -142,7 +176,9 @@ class SimulatedDrive:
     """One drive's state; fault-injection flags are set through SimulatedDriveBus."""
 
     def __init__(self, joint, heartbeat_period: float) -> None:
-        self.od: dict[tuple[int, int], int] = {}
+        self.od = ObjectDictionary()
+        self._cache: dict = {}         # derived from od, valid for _cache_key
+        self._cache_key: tuple = ()
         self.name: str = joint.name
         self.node_id: int = joint.node_id
         self.counts_per_rev: int = joint.counts_per_rev
@@ -171,7 +207,7 @@ class SimulatedDrive:
         self.pending: tuple[int, int] | None = None
         self.target_permille = 0
         self.next_heartbeat: float | None = None
-        self.od = dict(self.factory)
+        self.od = ObjectDictionary(self.factory)
         self.consumer_seen: float | None = None    # last heartbeat of the monitored node
         self.rpdo_seen: float | None = None        # last RPDO1
 
@@ -185,14 +221,36 @@ class SimulatedDrive:
         if hasattr(self, 'od'):
             self.od[(codec.PRODUCER_HEARTBEAT_TIME, 0)] = round(value * 1000)
 
-    def pdo(self, comm: int) -> tuple[int | None, int, list[tuple[int, int, int]]]:
+    def _derived(self) -> dict:
+        """The cache of what is derived from :attr:`od`, emptied when it was written."""
+        key = (id(self.od), self.od.version)
+        if key != self._cache_key:
+            self._cache, self._cache_key = {}, key
+        return self._cache
+
+    def pdo(self, comm: int) -> tuple[int | None, int, tuple[tuple[int, int, int], ...]]:
         """(COB-ID or None if disabled, transmission type, mapped (index, sub, bits))."""
-        cob = self.od[(comm, codec.PDO_COB_ID)]
-        mapping = _MAPPING_OF[comm]
-        entries = [codec.split_mapping_entry(self.od[(mapping, i)])
-                   for i in range(1, self.od[(mapping, 0)] + 1)]
-        return (None if cob & codec.PDO_INVALID else cob & 0x7FF,
-                self.od[(comm, codec.PDO_TRANSMISSION_TYPE)], entries)
+        cache = self._derived()
+        found = cache.get(comm)
+        if found is None:
+            cob = self.od[(comm, codec.PDO_COB_ID)]
+            mapping = _MAPPING_OF[comm]
+            entries = tuple(codec.split_mapping_entry(self.od[(mapping, i)])
+                            for i in range(1, self.od[(mapping, 0)] + 1))
+            found = cache[comm] = (None if cob & codec.PDO_INVALID else cob & 0x7FF,
+                                   self.od[(comm, codec.PDO_TRANSMISSION_TYPE)], entries)
+        return found
+
+    def watchdog_times(self) -> tuple[float, float]:
+        """(heartbeat consumer time, RPDO deadline 0x1400:5) [s]; 0: off."""
+        cache = self._derived()
+        found = cache.get('watchdogs')
+        if found is None:
+            _, consumer_ms = codec.split_heartbeat_consumer_entry(
+                self.od[(codec.CONSUMER_HEARTBEAT_TIME, 1)])
+            deadline_ms = self.od[(codec.RPDO1_COMMUNICATION, codec.PDO_EVENT_TIMER)]
+            found = cache['watchdogs'] = (consumer_ms / 1000.0, deadline_ms / 1000.0)
+        return found
 
     def read(self, index: int, sub: int) -> int:
         """The value of object ``index:sub`` (KeyError if the drive has none)."""
@@ -212,8 +270,10 @@ class SimulatedDrive:
         """Motor torque the drive applies [N·m, joint sense]."""
         if (self.nmt is NmtState.OPERATIONAL and self.state is State.OPERATION_ENABLED
                 and self.mode == codec.CYCLIC_SYNCHRONOUS_TORQUE):
-            return float(codec.permille_to_torque(self.target_permille, self.rated_torque,
-                                                  self.direction))
+            # codec.permille_to_torque's arithmetic on Python floats (the same IEEE
+            # operations in the same order, without numpy's per-call cost)
+            return float(self.target_permille) * (self.direction * float(self.rated_torque)
+                                                  / 1000.0)
         return 0.0
 
 
@@ -388,15 +448,13 @@ class SimulatedDriveBus:
 
     def _watch(self, d: SimulatedDrive, now: float) -> None:
         """Heartbeat consumer and RPDO deadline of ``d`` at ``now``."""
-        _, consumer_ms = codec.split_heartbeat_consumer_entry(
-            d.od[(codec.CONSUMER_HEARTBEAT_TIME, 1)])
-        if consumer_ms and d.consumer_seen is not None and \
-                now - d.consumer_seen > consumer_ms / 1000.0 + 1e-9:
+        consumer, deadline = d.watchdog_times()
+        if consumer and d.consumer_seen is not None and \
+                now - d.consumer_seen > consumer + 1e-9:
             d.consumer_seen = None                  # re-armed by the next heartbeat
             self._connection_lost(d, EMCY_HEARTBEAT, now)
-        deadline_ms = d.od[(codec.RPDO1_COMMUNICATION, codec.PDO_EVENT_TIMER)]
-        if deadline_ms and d.rpdo_seen is not None and d.nmt is NmtState.OPERATIONAL and \
-                now - d.rpdo_seen > deadline_ms / 1000.0 + 1e-9:
+        if deadline and d.rpdo_seen is not None and d.nmt is NmtState.OPERATIONAL and \
+                now - d.rpdo_seen > deadline + 1e-9:
             d.rpdo_seen = None
             self._connection_lost(d, EMCY_RPDO_TIMEOUT, now)
 
@@ -579,6 +637,11 @@ class SimulatedDriveBus:
         now = self._clock()
         angle = np.asarray(self._plant.measured_motor_angle, dtype=float)
         velocity = np.asarray(self._plant.motor_velocity, dtype=float)
+        counts_per_rev = np.array([d.counts_per_rev for d in self.drives])
+        direction = np.array([d.direction for d in self.drives])
+        # all drives in one call each (elementwise: the same bits as one drive at a time)
+        position_counts = codec.rad_to_counts(angle, counts_per_rev, direction).tolist()
+        velocity_counts = codec.rad_to_counts(velocity, counts_per_rev, direction).tolist()
         torque = np.zeros(len(self.drives))
         for i, d in enumerate(self.drives):
             self._watch(d, now)
@@ -588,10 +651,8 @@ class SimulatedDriveBus:
             self._stop_complete(d)
             torque[i] = d.torque
             values = {codec.STATUSWORD: d.statusword,
-                      codec.POSITION_ACTUAL: int(codec.rad_to_counts(
-                          angle[i], d.counts_per_rev, d.direction)),
-                      codec.VELOCITY_ACTUAL: int(codec.rad_to_counts(
-                          velocity[i], d.counts_per_rev, d.direction))}
+                      codec.POSITION_ACTUAL: position_counts[i],
+                      codec.VELOCITY_ACTUAL: velocity_counts[i]}
             frames = []
             for comm in (codec.TPDO1_COMMUNICATION, codec.TPDO2_COMMUNICATION):
                 cob, kind, entries = d.pdo(comm)
@@ -778,13 +839,29 @@ class LockstepBus(can.BusABC):
         super().__init__(channel=getattr(bus, 'channel_info', 'lockstep'))
         self.channel_info = f'lockstep over {getattr(bus, "channel_info", bus)}'
 
+    def _queued(self) -> int:
+        """Frames waiting on the inner bus, where it can tell (a LoopbackBus), else 0."""
+        pending = getattr(self._inner, 'pending', None)
+        return pending() if pending is not None else 0
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send on the inner bus."""
         self._inner.send(msg, timeout)
         if self.wire is not None:
             self.wire.bridge_sent(msg)
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame for the bridge (the drives polled first); without filters in one
+        step (python-can's loop and its per-frame log call skipped)."""
+        if self._filters:
+            return super().recv(timeout)
+        return self._recv_internal(timeout)[0]
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.wire is None and self._queued():
+            # a frame is already waiting: hand it over first; the drives are polled when
+            # the queue is empty (what they send now would be queued behind it anyway)
+            return self._inner.recv(0.0), False
         self._drives.poll(0.0)
         if self.wire is None:
             return self._inner.recv(timeout), False

@@ -288,8 +288,13 @@ def test_composed_process_answers_in_the_cycle_and_stops_safely_on_sigint():
             executor.spin_once(timeout_sec=0.05)
         process.send_signal(signal.SIGINT)
         out, err = process.communicate(timeout=60)
-        for _ in range(50):
+        # drain: one message per spin_once, and at 1 kHz the observer may be behind by
+        # more than a few dozen; done when nothing arrived for 0.5 s
+        quiet_since, seen = time.monotonic(), len(torques)
+        while time.monotonic() - quiet_since < 0.5 and time.monotonic() < deadline + 60:
             executor.spin_once(timeout_sec=0.01)
+            if len(torques) != seen:
+                quiet_since, seen = time.monotonic(), len(torques)
     finally:
         if process.poll() is None:
             process.kill()

@@ -58,6 +58,7 @@ from fj_control.nodes.gain_server_node import GainServerNode  # noqa: E402
 from fj_control.nodes.plant_node import true_joints  # noqa: E402
 from fj_plant_sim.cia402_drive import SimulatedDriveBus  # noqa: E402
 from fj_plant_sim.joint_plant import JointPlant  # noqa: E402
+from fj_plant_sim.loopback_bus import LoopbackChannel  # noqa: E402
 
 NS_PER_S = 1_000_000_000
 SIM_CHANNEL = 'sim0'          # the one channel of the joint-step's virtual joints
@@ -89,18 +90,20 @@ class RecordingPlant:
 
 
 class SimulatedBus:
-    """One CAN channel on python-can's virtual bus: the drives, their plant, the bridge's end.
+    """One CAN channel in this process: the drives, their plant, the bridge's end.
 
     ``bus`` is the bridge's end (drives polled on each receive: one thread runs both);
-    with ``tap`` a third bus records every frame on the channel (:meth:`frames`).
+    with ``tap`` a third bus records every frame on the channel (:meth:`frames`). The
+    channel is a :class:`fj_plant_sim.loopback_bus.LoopbackChannel` (frames passed by
+    reference; python-can's ``virtual`` deep-copies each one, ~40 % of the 1 kHz cycle).
     """
 
     def __init__(self, joints: Sequence[JointConfig], plant_joints: Sequence[JointParams],
                  period: float, clock: Callable[[], float], tap: bool = False) -> None:
-        channel = f'fj-can-{uuid.uuid4().hex}'     # virtual channels are process-global
-        self._bridge_end = can.Bus(interface='virtual', channel=channel)
-        self._drive_end = can.Bus(interface='virtual', channel=channel)
-        self._tap = can.Bus(interface='virtual', channel=channel) if tap else None
+        channel = LoopbackChannel(f'fj-can-{uuid.uuid4().hex}')
+        self._bridge_end = channel.open()
+        self._drive_end = channel.open()
+        self._tap = channel.open() if tap else None
         self.plant = RecordingPlant(JointPlant(plant_joints, period))
         self.drives = SimulatedDriveBus(self._drive_end, joints, self.plant, clock=clock)
         self.bus = self.drives.lockstep(self._bridge_end)
