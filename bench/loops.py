@@ -10,11 +10,12 @@ and the table into ``docs/performance.md``.
   generation-0 pass every 100 ms between ticks), and where the system allows SCHED_FIFO 50
   (a FIFO floor beside it).
 
-Late period: at the bridge, its torque had not arrived when the next cycle started
-(composed: the torque is computed inside the cycle, so only a cycle that overruns the
-period can be late). The timer's own lateness (``tick_*``, the floor's measure: a cycle
-starting more than T/2 after one period) is reported for both. Targets (issue 16): late
-periods <= 1.5 x the floor's, p99 encoder -> torque <= the floor's p99 + 0.2 ms.
+Missed period (the target's "late periods"): its torque had not arrived at the bridge
+when the next cycle started (``late``; composed: the torque is computed inside the cycle,
+so this is 0), or the next cycle started more than T/2 late (the timer's ``late``, the
+floor's measure), or the timer skipped the cycle (``lost``). The floor counts its own late
+and lost periods the same way. Targets (issue 16): missed periods <= 1.5 x the floor's,
+p99 encoder -> torque <= the floor's p99 + 0.2 ms.
 
 ``python -m bench.loops --seconds 20`` (about 5 minutes).
 """
@@ -76,9 +77,23 @@ def floor_of(m: dict, name: str) -> dict:
     return m['floor'][key + ('_fifo' if name.endswith('fifo') else '')]
 
 
+def missed_periods(run: dict) -> int:
+    """Periods a loop run got wrong, counted as its floor's are: its torque came after the
+    next cycle began (``late``; separate layout), the next cycle began more than T/2 late
+    (the timer's ``late``), or a cycle never ran (``lost``: the timer skipped it). The sum
+    may count a period twice (a late torque before a late cycle): it never flatters."""
+    t = run['tick_lateness']
+    return run['late'] + t['late'] + max(t['lost'], 0)
+
+
+def floor_missed_periods(fl: dict) -> int:
+    """The floor's late plus lost periods (its timer's; there is no torque)."""
+    return fl['late'] + max(fl['lost'], 0)
+
+
 def verdict(run: dict, fl: dict) -> tuple[bool, bool]:
-    """(late periods <= 1.5 x floor, p99 <= floor p99 + 0.2 ms)."""
-    return (run['late'] <= 1.5 * fl['late'],
+    """(missed periods <= 1.5 x the floor's, p99 encoder->torque <= floor p99 + 0.2 ms)."""
+    return (missed_periods(run) <= 1.5 * floor_missed_periods(fl),
             run['latency_ms']['p99'] <= fl['p99_ms'] + 0.2)
 
 
@@ -93,7 +108,9 @@ def headline(m: dict) -> dict:
         if key in m['floor']:
             f = m['floor'][key]
             out.update({f'{name}_late_periods': f['late'], f'{name}_p50_ms': f['p50_ms'],
-                        f'{name}_p99_ms': f['p99_ms'], f'{name}_periods': f['periods']})
+                        f'{name}_p99_ms': f['p99_ms'], f'{name}_periods': f['periods'],
+                        f'{name}_lost_periods': f['lost'],
+                        f'{name}_missed_periods': floor_missed_periods(f)})
     for name, r in m['can'].items():
         prefix = 'can_loop' if name == 'separate' else f'can_loop_{name.replace("separate_", "")}'
         if not r['periods']:       # the bridge never went operational: nothing measured
@@ -109,6 +126,9 @@ def headline(m: dict) -> dict:
             f'{prefix}_max_ms': r['latency_ms']['max'],
             f'{prefix}_tick_late_periods': r['tick_lateness']['late'],
             f'{prefix}_tick_p99_ms': r['tick_lateness']['p99_ms'],
+            f'{prefix}_tick_lost_periods': r['tick_lateness']['lost'],
+            f'{prefix}_missed_periods': missed_periods(r),
+            f'{prefix}_missed_ratio_to_floor': missed_periods(r) / max(floor_missed_periods(fl), 1),
             f'{prefix}_late_ratio_to_floor': r['late'] / max(fl['late'], 1),
             f'{prefix}_tick_late_ratio_to_floor': r['tick_lateness']['late'] / max(fl['late'], 1),
             f'{prefix}_p99_minus_floor_p99_ms': r['latency_ms']['p99'] - fl['p99_ms'],
@@ -137,14 +157,15 @@ LABELS = {'separate': 'separate: gain server, controller, bridge (3 processes)',
 
 
 def table(m: dict) -> str:
-    rows = [('loop (1 kHz, simulated drives, real time)', 'late periods', 'encoder->torque '
-             'p50 / p99 / max [ms]', 'timer: late / p99 [ms]', 'floor (same layout): late / '
-             'p99 [ms]', 'targets: late <= 1.5x, p99 <= +0.2 ms', 'CPU, GC')]
+    rows = [('loop (1 kHz, simulated drives, real time)', 'missed periods (torque late + '
+             'timer late + lost)', 'encoder->torque p50 / p99 / max [ms]', 'timer: late / lost '
+             '/ p99 [ms]', 'floor (same layout): missed / p99 [ms]', 'targets: missed <= 1.5x, '
+             'p99 <= +0.2 ms', 'CPU, GC')]
     for key, f in m['floor'].items():
         rows.append((f'floor: bare timer, {f["processes"]} processes'
                      + (', SCHED_FIFO 50' if f['realtime'] else ''),
-                     f'{f["late"]} of {f["periods"]}', '-',
-                     f'{f["late"]} / {f["p99_ms"]:.3f}', '-', '-', '-'))
+                     f'{floor_missed_periods(f)} of {f["periods"] + max(f["lost"], 0)}', '-',
+                     f'{f["late"]} / {f["lost"]} / {f["p99_ms"]:.3f}', '-', '-', '-'))
     for name, r in m['can'].items():
         fl = floor_of(m, name)
         if not r['periods']:
@@ -154,10 +175,13 @@ def table(m: dict) -> str:
         late_ok, p99_ok = verdict(r, fl)
         lat, tl = r['latency_ms'], r['tick_lateness']
         cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
-        rows.append((LABELS[name], f'{r["late"]} of {r["periods"]}',
+        missed, floor_missed = missed_periods(r), floor_missed_periods(fl)
+        rows.append((LABELS[name], f'{missed} of {r["periods"] + max(tl["lost"], 0)} '
+                     f'({r["late"]} + {tl["late"]} + {max(tl["lost"], 0)})',
                      f'{lat["p50"]:.3f} / {lat["p99"]:.3f} / {lat["max"]:.1f}',
-                     f'{tl["late"]} / {tl["p99_ms"]:.3f}', f'{fl["late"]} / {fl["p99_ms"]:.3f}',
-                     f'late x{r["late"] / max(fl["late"], 1):.2f} '
+                     f'{tl["late"]} / {tl["lost"]} / {tl["p99_ms"]:.3f}',
+                     f'{floor_missed} / {fl["p99_ms"]:.3f}',
+                     f'missed x{missed / max(floor_missed, 1):.2f} '
                      f'{"met" if late_ok else "missed"}; p99 '
                      f'{lat["p99"] - fl["p99_ms"]:+.3f} ms {"met" if p99_ok else "missed"}',
                      f'{cpu}; {_gc(r)}'))

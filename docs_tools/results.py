@@ -213,9 +213,9 @@ def bench_table(bench: dict) -> dict[str, Cells]:
         'offline six-axis coupled robot': [f"{b['robot_coupled_realtime_factor']:.1f}× real time", None],
         'robust-gain LMI / gain lookup': [f"{b['lmi_solve_ms_median']:.1f} ms / {b['gain_lookup_us_median']:.2f} µs", None],
         'CAN layout, composed (shipped), 1 kHz': [
-            f"tick p99 {b['can_loop_composed_tick_p99_ms']:.1f} ms, {b['can_loop_composed_tick_late_periods']:,} "
-            f"late of {b['can_loop_composed_periods']:,}; floor p99 {b['floor_can_p99_ms']:.2f} ms, "
-            f"{b['floor_can_late_periods']:,} late of {b['floor_can_periods']:,}", None],
+            f"encoder→torque p99 {b['can_loop_composed_p99_ms']:.2f} ms, {b['can_loop_composed_missed_periods']:,} "
+            f"periods missed of {b['can_loop_composed_periods'] + max(b['can_loop_composed_tick_lost_periods'], 0):,}; "
+            f"floor (2 processes) p99 {b['floor_p99_ms']:.2f} ms, {b['floor_missed_periods']:,} missed", None],
         'gain server start, cache warm': [
             f"{b['gain_server_first_gains_warm_s']:.2f} s (cold {b['gain_server_first_gains_cold_s']:.0f} s)", None],
         'torque gap, 100k-point trajectory / goal': [

@@ -28,6 +28,7 @@ from ..core.reference import Reference, jerk_limited
 from ..core.robust_gain import robust_design
 from ..core.schedule import GainSchedule
 from ..progress import progress
+from fj_plant_sim.closed_loop import run_closed_loop
 from fj_plant_sim.joint_plant import JointPlant
 
 RATIOS = (0.2, 0.5, 1.0, 1.5, 2.0)
@@ -149,6 +150,16 @@ def simulate(cases, joint, controller, gains, ref: Reference) -> tuple[np.ndarra
         ctrl = make_controller(sub, joint, controller, gains)
         refs = peers.shaped_references(sub, joint, controller, ref)
         plant = JointPlant([true_joint(joint, c) for c in sub], controller.period)
+        if type(ctrl) is JointController and n_steps:
+            # the same loop as one compiled call (closed_loop.run_closed_loop, bit for bit
+            # the loop below); it returns the link angle after each step: shift by one tick
+            start = plant.link_angle.copy()
+            after, applied = run_closed_loop(ctrl, plant, refs.position, refs.velocity,
+                                             refs.acceleration, refs.jerk)
+            link[0, idx], link[1:, idx] = start, after[:-1]
+            torque[:, idx] = applied
+            bar.update(n_steps)
+            continue
         for i in range(n_steps):
             link[i, idx] = plant.link_angle      # at t_i, where the reference is scored
             tau = ctrl.step(plant.measured_motor_angle, refs.position[i], refs.velocity[i],
