@@ -679,3 +679,23 @@ def test_threaded_drives_with_the_wall_clock():
         sim.stop()
         bridge_bus.shutdown()
         drive_bus.shutdown()
+
+
+def test_a_drives_pdo_layout_and_watchdog_times_follow_every_write_to_its_dictionary():
+    """SimulatedDrive caches what it derives from its object dictionary (PDO layouts,
+    watchdog times); every write, reset and replacement of the dictionary is seen."""
+    joint = JointConfig(name='a', node_id=3, counts_per_rev=2 ** 20, rated_torque=10.0,
+                        direction=1, torque_limit=30.0)
+    d = cia402_drive.SimulatedDrive(joint, 0.01)
+    cob, kind, entries = d.pdo(codec.TPDO1_COMMUNICATION)
+    assert cob == codec.TPDO1_BASE + 3 and kind == 1 and len(entries) == len(codec.TPDO1_LAYOUT)
+    assert d.watchdog_times() == (0.0, 0.0)
+    d.od[(codec.TPDO1_COMMUNICATION, codec.PDO_COB_ID)] = codec.PDO_INVALID | 0x183
+    d.od[(codec.TPDO1_COMMUNICATION, codec.PDO_TRANSMISSION_TYPE)] = 4
+    assert d.pdo(codec.TPDO1_COMMUNICATION)[:2] == (None, 4)
+    d.od[(codec.RPDO1_COMMUNICATION, codec.PDO_EVENT_TIMER)] = 100
+    d.od.update({(codec.CONSUMER_HEARTBEAT_TIME, 1): codec.heartbeat_consumer_entry(1, 250)})
+    assert d.watchdog_times() == (0.25, 0.1)
+    d.boot()                          # reset node: the factory dictionary again
+    assert d.pdo(codec.TPDO1_COMMUNICATION)[:2] == (codec.TPDO1_BASE + 3, 1)
+    assert d.watchdog_times() == (0.0, 0.0)
