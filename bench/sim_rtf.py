@@ -5,8 +5,10 @@
   (``bench.sim_speed.offline``): tick by tick with the compiled kernels, the same with
   the numpy kernels, and the fused compiled loop (``run_closed_loop``). Target 200x.
 * **coupled six-axis robot offline**: gravity feedforward + controller + the coupled
-  plant (pinocchio ``aba``, RK4 at T/4; ``bench.sim_speed.robot_loop``), the plant's
-  arithmetic compiled (``coupled_kernels``) and the numpy step. Target 20x.
+  plant (RK4 at T/4; ``bench.sim_speed.robot_loop``): the whole loop compiled
+  (``fj_plant_sim.robot_loop``, the articulated-body algorithm and gravity compiled),
+  beside the previous path tick by tick (pinocchio ``aba``, the plant's arithmetic compiled
+  by ``coupled_kernels``, and its numpy step). Target 20x.
 * **lockstep over ROS**: plant and controller nodes stepping on the plant's clock
   (``bench.ros_loop.lockstep``, the ``combined_events`` layout ``fj-sim`` uses, and the two
   processes of ``events``). Target 5x.
@@ -32,28 +34,34 @@ def _med(values) -> float:
     return float(np.median(values))
 
 
-def measure(repeats: int = 3, domain: int = 185, lockstep_seconds: float = 3.0) -> dict:
-    """Every real-time factor, ``repeats`` runs each (lists)."""
+def measure(repeats: int = 3, domain: int = 185, lockstep_seconds: float = 3.0,
+            lockstep: bool = True) -> dict:
+    """Every real-time factor, ``repeats`` runs each (lists); ``lockstep=False`` leaves out
+    the ROS rows (offline only)."""
     off = sim_speed.offline(repeats=repeats)
-    coupled = {'compiled': [], 'numpy': [], 'plant_us_compiled': [], 'plant_us_numpy': [],
-               'gravity_us': [], 'controller_us': []}
+    coupled = {'compiled': [], 'aba': [], 'numpy': [], 'plant_us_compiled': [],
+               'plant_us_numpy': [], 'gravity_us': [], 'controller_us': [],
+               'max_link_difference_rad': []}
     for _ in range(repeats):
         fast = sim_speed.robot_loop(plant_kernel='numba')
         slow = sim_speed.robot_loop(plant_kernel='numpy')
         coupled['compiled'].append(fast['rtf'])
-        coupled['numpy'].append(slow['rtf'])
+        coupled['aba'].append(fast['aba_rtf'])
+        coupled['numpy'].append(slow['aba_rtf'])
+        coupled['max_link_difference_rad'].append(max(fast['max_link_difference_rad'],
+                                                      slow['max_link_difference_rad']))
         coupled['plant_us_compiled'].append(_med(fast['plant']))
         coupled['plant_us_numpy'].append(_med(slow['plant']))
         coupled['gravity_us'].append(_med(fast['gravity']))
         coupled['controller_us'].append(_med(fast['controller']))
-    lockstep = {}
-    for i, name in enumerate(('combined_events', 'events')):
-        lockstep[name] = [ros_loop.lockstep(name, lockstep_seconds, 1.0,
-                                            domain=domain + i)['realtime_factor']
-                          for _ in range(repeats)]
+    lockstep_runs = {}
+    for i, name in enumerate(('combined_events', 'events') if lockstep else ()):
+        lockstep_runs[name] = [ros_loop.lockstep(name, lockstep_seconds, 1.0,
+                                                 domain=domain + i)['realtime_factor']
+                               for _ in range(repeats)]
     return {'decoupled': {'tick_compiled': off['today'], 'tick_numpy': off['numpy'],
                           'fused': off['fused']},
-            'coupled': coupled, 'lockstep': lockstep}
+            'coupled': coupled, 'lockstep': lockstep_runs}
 
 
 def table(m: dict) -> str:
@@ -61,21 +69,25 @@ def table(m: dict) -> str:
 
     def verdict(value: float, key: str) -> str:
         return f'{TARGETS[key]:g}x: **{"met" if value >= TARGETS[key] else "missed"}**'
-    best_lock = max(_med(v) for v in s.values())
+    best_lock = max((_med(v) for v in s.values()), default=float('nan'))
     rows = [
         ('what', 'median [x real time]', 'reference in the same run', 'target'),
         ('decoupled, 6 joints offline, fused compiled loop', f'{_med(d["fused"]):.0f}',
          f'tick by tick: compiled {_med(d["tick_compiled"]):.1f}, numpy '
          f'{_med(d["tick_numpy"]):.1f}', verdict(_med(d['fused']), 'decoupled')),
-        ('coupled six-axis robot offline (gravity ff + controller + plant)',
+        ('coupled six-axis robot offline (gravity ff + controller + plant), compiled loop',
          f'{_med(c["compiled"]):.1f}',
-         f'numpy plant step {_med(c["numpy"]):.1f}; per tick: plant '
+         f'tick by tick with pinocchio aba {_med(c["aba"]):.1f} (numpy plant step '
+         f'{_med(c["numpy"]):.1f}); per tick there: plant '
          f'{_med(c["plant_us_compiled"]):.0f} us (numpy {_med(c["plant_us_numpy"]):.0f}), '
          f'gravity ff {_med(c["gravity_us"]):.0f} us, controller '
-         f'{_med(c["controller_us"]):.0f} us', verdict(_med(c['compiled']), 'coupled')),
-        ('lockstep over ROS, 6 joints', f'{best_lock:.2f}',
-         ', '.join(f'{k} {_med(v):.2f}' for k, v in s.items()), verdict(best_lock, 'lockstep')),
+         f'{_med(c["controller_us"]):.0f} us; largest link-angle difference '
+         f'{max(c["max_link_difference_rad"]):.1e} rad', verdict(_med(c['compiled']), 'coupled')),
     ]
+    if s:
+        rows.append(('lockstep over ROS, 6 joints', f'{best_lock:.2f}',
+                     ', '.join(f'{k} {_med(v):.2f}' for k, v in s.items()),
+                     verdict(best_lock, 'lockstep')))
     lines = ['| ' + ' | '.join(r) + ' |' for r in rows]
     lines.insert(1, '|' + '---|' * len(rows[0]))
     return '\n'.join(lines)
@@ -86,8 +98,10 @@ def main(argv=None) -> int:
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--domain', type=int, default=185)
     parser.add_argument('--json', action='store_true', help='print the numbers too')
+    parser.add_argument('--offline', action='store_true',
+                        help='only the offline rows (no ROS lockstep)')
     args = parser.parse_args(argv)
-    m = measure(args.repeats, args.domain)
+    m = measure(args.repeats, args.domain, lockstep=not args.offline)
     print(table(m))
     if args.json:
         print(json.dumps(m, indent=1))

@@ -9,9 +9,11 @@
   method as one batch of virtual joints, ``experiment.simulate``): joints x simulated
   seconds per wall second; and the grid but ``ppi_ff`` through ``run_closed_loop``.
 * **the six-axis robot**: the same controller with the gravity feedforward
-  (``core.gravity``, every axis) on the coupled plant (``CoupledRobotPlant``: pinocchio
-  ``aba``, RK4 at T/4), around pose iii, beside the decoupled loop; per tick the cost of
-  each part (gravity feedforward, controller step, plant step), timed inside the loop.
+  (``core.gravity``, every axis) on the coupled plant (``CoupledRobotPlant``, RK4 at T/4),
+  around pose iii: the whole loop compiled (``fj_plant_sim.robot_loop``, the
+  articulated-body algorithm and gravity compiled), beside the previous path tick by tick
+  (pinocchio ``aba``) with the cost of each part per tick (gravity feedforward, controller
+  step, plant step) timed inside the loop, and beside the decoupled loop.
 * a cProfile summary of the 6-joint loop (where the time goes).
 """
 from __future__ import annotations
@@ -125,14 +127,22 @@ def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0,
                plant_kernel: str | None = None) -> dict:
     """Six-axis robot offline: gravity feedforward + controller on the coupled plant.
 
-    Per tick [us]: ``gravity`` (``GravityFeedforward.reference``), ``controller``
-    (``JointController.step``), ``plant`` (``CoupledRobotPlant.step``, its ``kernel``
-    ``plant_kernel``: default compiled, ``'numpy'`` the reference step); ``rtf`` the
-    real-time factor of the whole loop; ``decoupled_rtf`` the same controller on
-    ``JointPlant`` without gravity, in the same run.
+    ``rtf``: the real-time factor of the compiled loop
+    (``fj_plant_sim.robot_loop.run_robot_loop``: gravity feedforward, controller tick and
+    the coupled plant with its articulated-body algorithm compiled, one call for the run).
+    ``aba_rtf``: the previous path in the same run, tick by tick:
+    ``GravityFeedforward.reference``, ``JointController.step`` and
+    ``CoupledRobotPlant.step`` (pinocchio ``aba`` 16 times; its ``kernel`` ``plant_kernel``:
+    default compiled arithmetic, ``'numpy'`` the reference step), with per tick [us]
+    ``gravity``, ``controller`` and ``plant``. ``max_link_difference_rad`` /
+    ``max_motor_difference_rad``: the largest difference between the two paths' link and
+    motor angles over the run (``test_rigid_body_kernels`` holds them to 1e-9 rad).
+    ``decoupled_rtf``: the same controller on ``JointPlant`` without gravity.
     """
     from fj_control.core.gravity import GravityFeedforward
     from fj_control.core.robot_model import POSES, RobotModel
+    from fj_plant_sim.coupled_plant import RIGID_BODY_KERNELS
+    from fj_plant_sim.robot_loop import run_robot_loop
     robot = robot or load_robot()
     period = robot.controller.period
     n = len(robot.joints)
@@ -144,28 +154,46 @@ def robot_loop(robot: RobotConfig | None = None, seconds: float = 1.0,
     if plant.kernel == 'numba':
         from fj_plant_sim.coupled_plant import COUPLED_KERNELS
         COUPLED_KERNELS.get(wait=True)          # compiled before timing
+    RIGID_BODY_KERNELS.get(wait=True)
     plant.reset(q0, preload=True)
     ctrl = make_controller(robot, n, 'robust')
     ctrl.reset(plant.measured_motor_angle)
     parts = {'gravity': [], 'controller': [], 'plant': []}
+    link, motor = np.empty((len(inputs), n)), np.empty((len(inputs), n))
     clock = time.perf_counter_ns
     start = time.perf_counter()
-    for p, v, a, j in inputs:
+    for t, (p, v, a, j) in enumerate(inputs):
         t0 = clock()
         g = feedforward.reference(q0 + p, v, a, j)
         t1 = clock()
         tau = ctrl.step(plant.measured_motor_angle, g.position, g.velocity, g.acceleration,
-                        g.jerk) + g.torque
+                        g.jerk, torque_offset=g.torque)
         t2 = clock()
         plant.step(tau)
         t3 = clock()
         parts['gravity'].append((t1 - t0) / 1e3)
         parts['controller'].append((t2 - t1) / 1e3)
         parts['plant'].append((t3 - t2) / 1e3)
+        link[t], motor[t] = plant.link_angle, plant.motor_angle
     wall = time.perf_counter() - start
+    # the compiled loop, same inputs, from the same start (loaded before timing)
+    columns = [np.array([row[i] for row in inputs]) for i in range(4)]
+    run_robot_loop(make_controller(robot, n, 'robust'), CoupledRobotPlant(robot.joints, model),
+                   feedforward, *(c[:2] for c in columns))
+    plant = CoupledRobotPlant(robot.joints, model, period)
+    plant.reset(q0, preload=True)
+    ctrl = make_controller(robot, n, 'robust')
+    ctrl.reset(plant.measured_motor_angle)
+    start = time.perf_counter()
+    fast_link, fast_motor, _ = run_robot_loop(ctrl, plant, feedforward, q0 + columns[0],
+                                              *columns[1:])
+    fast_wall = time.perf_counter() - start
     ctrl, decoupled = make_controller(robot, n, 'robust'), JointPlant(robot.joints, period)
     decoupled_wall = _loop(ctrl.step, decoupled.step, decoupled, inputs)
-    return {**parts, 'rtf': seconds / wall, 'decoupled_rtf': seconds / decoupled_wall}
+    return {**parts, 'rtf': seconds / fast_wall, 'aba_rtf': seconds / wall,
+            'max_link_difference_rad': float(np.max(np.abs(fast_link - link))),
+            'max_motor_difference_rad': float(np.max(np.abs(fast_motor - motor))),
+            'decoupled_rtf': seconds / decoupled_wall}
 
 
 if __name__ == '__main__':

@@ -67,6 +67,25 @@ def _load_coupled_kernels():
 #: the same bits).
 COUPLED_KERNELS = BackgroundLoad(_load_coupled_kernels, 'fj-kernel-coupled')
 
+RIGID_BODY = ('pinocchio', 'compiled')
+
+
+def load_rigid_body_kernels():
+    """Import ``rigid_body_kernels`` and run :func:`coupled_step` once (compile or cache
+    load, ~1 s from the cache); the module."""
+    from . import rigid_body_kernels as rb
+    chain = rb.chain_arrays(RobotModel().model)
+    n = len(chain.parent)
+    one = np.ones(n)
+    rb.coupled_step(np.zeros((4, n)), one, np.empty(n), 1e-3, 1, True, one, one, one, one,
+                    one, one, one, one, one, *chain, np.empty((4, 4, n)), np.empty((4, n)),
+                    np.empty(n), rb.make_work(n))
+    return rb
+
+
+#: The compiled rigid-body step (``rigid_body='compiled'``), loaded on first use.
+RIGID_BODY_KERNELS = BackgroundLoad(load_rigid_body_kernels, 'fj-kernel-rigid-body')
+
 
 def gravity_compensation(model: RobotModel, q, gear_ratio, axes: Sequence[int] | None = None
                          ) -> np.ndarray:
@@ -109,14 +128,27 @@ class CoupledRobotPlant(PlantReadings):
         ``'numba'`` (default with numba present, or ``$FJ_KERNEL``): the arithmetic of the
         step compiled (``coupled_kernels``), ``aba`` called between; ``'numpy'``: the
         reference step. The two agree to the last bit (``test_coupled_kernels``).
+    rigid_body : str
+        ``'pinocchio'`` (default): ``pinocchio.aba`` per RK4 stage, between the kernels
+        above. ``'compiled'``: the whole period in one compiled call
+        (``rigid_body_kernels.coupled_step``: the same step with the articulated-body
+        algorithm compiled over the model's arrays), equal to the pinocchio step to
+        rounding, not to the bit (``test_rigid_body_kernels``). It waits for the compile
+        (or cache load) on the first step, so a run does not switch paths midway.
     """
 
     def __init__(self, joints: Sequence[JointParams], model: RobotModel | None = None,
                  period: float = 1e-3, substeps: int = 4, quantise: bool = True,
-                 coupling: bool = True, gravity: bool = True, kernel: str | None = None):
+                 coupling: bool = True, gravity: bool = True, kernel: str | None = None,
+                 rigid_body: str = 'pinocchio'):
         self.kernel = choose_kernel(kernel)
+        if rigid_body not in RIGID_BODY:
+            raise ValueError(f'rigid_body must be one of {RIGID_BODY}, got {rigid_body!r}')
+        self.rigid_body = rigid_body
         if self.kernel == 'numba':
             COUPLED_KERNELS.start()
+        if rigid_body == 'compiled':
+            RIGID_BODY_KERNELS.start()
         self.n = len(joints)
         self.robot = model if model is not None else RobotModel()
         if self.n != self.robot.model.nv:
@@ -132,8 +164,17 @@ class CoupledRobotPlant(PlantReadings):
         if not self.gravity_on:
             self._model.gravity = pinocchio.Motion.Zero()
         self._data = self._model.createData()
+        self._chain = None
         self._take(joints)
         self.reset()
+
+    def chain(self):
+        """The plant's model as ``rigid_body_kernels.RigidBodyChain`` (its gravity: zero
+        without), taken once."""
+        if self._chain is None:
+            from .rigid_body_kernels import chain_arrays
+            self._chain = chain_arrays(self._model)
+        return self._chain
 
     def _take(self, joints: Sequence[JointParams]) -> None:
         self.joints = tuple(joints)
@@ -223,6 +264,8 @@ class CoupledRobotPlant(PlantReadings):
 
     def step(self, torque: np.ndarray) -> None:
         """Hold ``torque`` (clipped to the limit, NaN read as 0) for one period (RK4)."""
+        if self.rigid_body == 'compiled' and self._rigid_body_step(torque):
+            return
         if self.kernel == 'numba' and self._compiled_step(torque):
             return
         tau = np.clip(np.nan_to_num(np.asarray(torque, dtype=float)), -self.limit, self.limit)
@@ -256,6 +299,31 @@ class CoupledRobotPlant(PlantReadings):
         self.time += self.period
 
     # measurements (motor_angle, measured_motor_angle, ...): PlantReadings, as JointPlant
+
+    def _rigid_body_step(self, torque) -> bool:
+        """:meth:`step` as one compiled call (``rigid_body_kernels.coupled_step``); False
+        (nothing changed) for a torque that is not (N,)."""
+        tau = np.asarray(torque, dtype=float)
+        if tau.shape != (self.n,):
+            return False
+        rb = RIGID_BODY_KERNELS.get(wait=True)
+        if rb is None:
+            raise RuntimeError(f'compiled rigid-body step unavailable: '
+                               f'{RIGID_BODY_KERNELS.error}')
+        work = getattr(self, '_work', None)
+        if work is None:
+            n = self.n
+            work = self._work = (np.empty((4, 4, n)), np.empty((4, n)), np.empty(n),
+                                 rb.make_work(n))
+        state = np.ascontiguousarray(self.x.T)
+        applied = np.empty(self.n)
+        rb.coupled_step(state, np.ascontiguousarray(tau), applied, self.period, self.substeps,
+                        self.coupling, self.limit, self.k, self.r, self.ds, self.bl, self.bm,
+                        self.jm, self.jl, self.friction, *self.chain(), *work)
+        self.applied_torque = applied
+        self.x = state.T.copy()
+        self.time += self.period
+        return True
 
     def _compiled_step(self, torque) -> bool:
         """:meth:`step` with the arithmetic in ``coupled_kernels`` (same operations, same
