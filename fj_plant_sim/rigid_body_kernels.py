@@ -54,6 +54,8 @@ class RigidBodyChain(NamedTuple):
     inertia: np.ndarray    # (n, 6, 6): spatial inertia of body i about its joint origin
     armature: np.ndarray   # (n,): rotor inertia added to D_i (pinocchio's armature)
     base_acceleration: np.ndarray   # (6,): a_0 = -g, (angular, linear)
+    planar: np.ndarray     # (n,) int64: k if the axis is e_k and E_T = I (then E is a
+    #                        plane rotation, cheaper to apply), else -1
 
 
 def _skew(p) -> np.ndarray:
@@ -95,25 +97,45 @@ def chain_arrays(model: pinocchio.Model) -> RigidBodyChain:
     base = np.zeros(6)
     base[:3] = -np.asarray(model.gravity.angular, dtype=float)
     base[3:] = -np.asarray(model.gravity.linear, dtype=float)
+    planar = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        unit = np.flatnonzero(axis[i] == 1.0)
+        if (np.count_nonzero(axis[i]) == 1 and unit.size == 1
+                and np.array_equal(rotation[i], np.eye(3))):
+            planar[i] = unit[0]
     return RigidBodyChain(parent, rotation, translation, axis, inertia,
-                          np.asarray(model.armature, dtype=float).copy(), base)
+                          np.asarray(model.armature, dtype=float).copy(), base, planar)
 
 
-# The kernels index whole arrays (``a[i, k]``) rather than taking row views (``a[i]``): a
-# view costs a reference count update in numba, more than the arithmetic here. Work
-# arrays have a row per body, ``i + 1`` for joint ``i``; row 0 is the base.
+# The kernels index whole arrays (``a[i, k]``) rather than taking row views (``a[i]``), and
+# the small helpers are inlined into ``aba`` and ``gravity_torque`` (``inline='always'``):
+# a view or a call costs reference counts on its arrays, more than the arithmetic here
+# (``aba`` 1.7 us -> 1.25 us). Work arrays have a row per body, ``i + 1`` for joint ``i``;
+# row 0 is the base.
 
-@njit(cache=True)
-def _rotation(rotation, axis, i, q, es):
+@njit(cache=True, inline='always')
+def _rotation(rotation, axis, i, q, k, es):
     """``es[i+1] = E_J E_T,i``, ``E_J = R(a, q)^T = c I - s [a]x + (1 - c) a a^T``: body
-    ``i``'s rotation, parent coordinates -> body coordinates."""
+    ``i``'s rotation, parent coordinates -> body coordinates. ``k >= 0`` (``a = e_k``,
+    ``E_T = I``): the plane rotation itself, its zeros and one exact."""
     c, s = math.cos(q), math.sin(q)
+    b = i + 1
+    if k >= 0:
+        i1, i2 = (k + 1) % 3, (k + 2) % 3
+        for r in range(3):
+            for col in range(3):
+                es[b, r, col] = 0.0
+        es[b, k, k] = 1.0
+        es[b, i1, i1] = c
+        es[b, i2, i2] = c
+        es[b, i1, i2] = s
+        es[b, i2, i1] = -s
+        return
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     t = 1.0 - c
     e00, e01, e02 = c + t * ax * ax, s * az + t * ax * ay, -s * ay + t * ax * az
     e10, e11, e12 = -s * az + t * ay * ax, c + t * ay * ay, s * ax + t * ay * az
     e20, e21, e22 = s * ay + t * az * ax, -s * ax + t * az * ay, c + t * az * az
-    b = i + 1
     for col in range(3):
         p0, p1, p2 = rotation[i, 0, col], rotation[i, 1, col], rotation[i, 2, col]
         es[b, 0, col] = e00 * p0 + e01 * p1 + e02 * p2
@@ -121,7 +143,7 @@ def _rotation(rotation, axis, i, q, es):
         es[b, 2, col] = e20 * p0 + e21 * p1 + e22 * p2
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _motion(es, translation, i, m, src, out):
     """``out[i+1] = X_i m[src]``, ``X = rot(E) xlt(r)``: ``(E w, E (v - r x w))``."""
     b = i + 1
@@ -136,7 +158,7 @@ def _motion(es, translation, i, m, src, out):
         out[b, 3 + k] = e0 * t0 + e1 * t1 + e2 * t2
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _force_back(es, translation, i, f, out, dst):
     """``out[dst] += X_i^T f[i+1]``: ``(E^T n + r x E^T f_l, E^T f_l)``."""
     b = i + 1
@@ -155,7 +177,7 @@ def _force_back(es, translation, i, f, out, dst):
     out[dst, 5] += l2
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _congruence(ia, b, o1, o2, es, t):
     """``t[3 + o1 + a, o2 + c] = (E^T B E)[a, c]`` for the block ``B`` of ``ia[b]`` at
     ``(o1, o2)`` (``E = es[b]``); ``t[0:3, 0:3]`` is scratch."""
@@ -171,17 +193,42 @@ def _congruence(ia, b, o1, o2, es, t):
         t[5 + o1, o2 + c] = es[b, 0, 2] * c0 + es[b, 1, 2] * c1 + es[b, 2, 2] * c2
 
 
-@njit(cache=True)
-def _inertia_back(es, translation, i, ia, dst, t):
+@njit(cache=True, inline='always')
+def _plane_congruence(ia, b, o1, o2, k, es, t):
+    """:func:`_congruence` for ``E`` a rotation in the plane ``(i1, i2) = (k+1, k+2) mod 3``
+    (``E[i1, i1] = E[i2, i2] = c``, ``E[i1, i2] = -E[i2, i1] = s``, ``E[k, k] = 1``):
+    columns ``(c x - s y, s x + c y)`` of ``B E``, then the same on the rows."""
+    i1, i2 = (k + 1) % 3, (k + 2) % 3
+    c, s = es[b, i1, i1], es[b, i1, i2]
+    for a in range(3):
+        for col in range(3):
+            t[a, col] = ia[b, o1 + a, o2 + col]
+        x, y = t[a, i1], t[a, i2]
+        t[a, i1] = c * x - s * y
+        t[a, i2] = s * x + c * y
+    for col in range(3):
+        x, y = t[i1, col], t[i2, col]
+        t[3 + o1 + k, o2 + col] = t[k, col]
+        t[3 + o1 + i1, o2 + col] = c * x - s * y
+        t[3 + o1 + i2, o2 + col] = s * x + c * y
+
+
+@njit(cache=True, inline='always')
+def _inertia_back(es, translation, i, ia, dst, t, k=-1):
     """``ia[dst] += X_i^T ia[i+1] X_i`` for a symmetric ``[[A, H], [H^T, M]]``: rotated,
     ``rot(E)^T ia rot(E)`` (blockwise ``E^T B E``), then shifted by ``r``
     (``R = [r]x``): ``A' = A - H R - (H R)^T - R M R``, ``H' = H - (M R)^T``, ``M' = M``.
     Work ``t`` (9, 6): rows 3-5 the rotated ``A, H``, rows 6-8 cols 3-5 the rotated
-    ``M``, rows 0-2 scratch."""
+    ``M``, rows 0-2 scratch. ``k >= 0``: ``E`` is a plane rotation about ``e_k``."""
     b = i + 1
-    _congruence(ia, b, 0, 0, es, t)
-    _congruence(ia, b, 0, 3, es, t)
-    _congruence(ia, b, 3, 3, es, t)
+    if k >= 0:
+        _plane_congruence(ia, b, 0, 0, k, es, t)
+        _plane_congruence(ia, b, 0, 3, k, es, t)
+        _plane_congruence(ia, b, 3, 3, k, es, t)
+    else:
+        _congruence(ia, b, 0, 0, es, t)
+        _congruence(ia, b, 0, 3, es, t)
+        _congruence(ia, b, 3, 3, es, t)
     x, y, z = translation[i, 0], translation[i, 1], translation[i, 2]
     # M R; columns of R: (0, z, -y), (-z, 0, x), (y, -x, 0)
     for a in range(3):
@@ -211,7 +258,7 @@ def _inertia_back(es, translation, i, ia, dst, t):
             ia[dst, a, c] += t[3 + a, c] - t[a, c] - t[c, a] - t[a, 3 + c]
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _inertia_times(inertia, i, m, src, out, dst):
     """``out[dst] = inertia[i] m[src]`` (6x6 times 6)."""
     for r in range(6):
@@ -223,14 +270,14 @@ def _inertia_times(inertia, i, m, src, out, dst):
 
 @njit(cache=True)
 def gravity_torque(parent, rotation, translation, axis, inertia, armature, base_acceleration,
-                   q, out, es, acc, force):
+                   planar, q, out, es, acc, force):
     """``out = g(q)``, RNEA at zero velocity and acceleration. Work arrays: ``es``
     (n + 1, 3, 3), ``acc`` and ``force`` (n + 1, 6)."""
     n = q.shape[0]
     for k in range(6):
         acc[0, k] = base_acceleration[k]
     for i in range(n):
-        _rotation(rotation, axis, i, q[i], es)
+        _rotation(rotation, axis, i, q[i], planar[i], es)
         _motion(es, translation, i, acc, parent[i] + 1, acc)
         _inertia_times(inertia, i, acc, i + 1, force, i + 1)
     for i in range(n - 1, -1, -1):
@@ -252,8 +299,8 @@ def make_work(n):
 
 
 @njit(cache=True)
-def aba(parent, rotation, translation, axis, inertia, armature, base_acceleration, q, qd,
-        tau, qdd, es, vel, bias, ia, pa, u_vec, d, u, acc, tmp):
+def aba(parent, rotation, translation, axis, inertia, armature, base_acceleration, planar,
+        q, qd, tau, qdd, es, vel, bias, ia, pa, u_vec, d, u, acc, tmp):
     """``qdd = M(q)^-1 (tau - C(q, qd) qd - g(q))``, the articulated-body algorithm (module
     docstring). Work arrays as :func:`make_work`."""
     n = q.shape[0]
@@ -263,7 +310,7 @@ def aba(parent, rotation, translation, axis, inertia, armature, base_acceleratio
     # pass 1: rotations, velocities, bias accelerations c = v x S qd, bias forces v x* I v
     for i in range(n):
         b = i + 1
-        _rotation(rotation, axis, i, q[i], es)
+        _rotation(rotation, axis, i, q[i], planar[i], es)
         _motion(es, translation, i, vel, parent[i] + 1, vel)
         w0, w1, w2 = axis[i, 0] * qd[i], axis[i, 1] * qd[i], axis[i, 2] * qd[i]
         vel[b, 0] += w0
@@ -311,7 +358,7 @@ def aba(parent, rotation, translation, axis, inertia, armature, base_acceleratio
             for m in range(6):
                 s += ia[b, k, m] * bias[b, m]
             pa[b, k] += s + u_vec[b, k] * ud
-        _inertia_back(es, translation, i, ia, parent[i] + 1, tmp)
+        _inertia_back(es, translation, i, ia, parent[i] + 1, tmp, planar[i])
         _force_back(es, translation, i, pa, pa, parent[i] + 1)
     # pass 3: accelerations, root to leaves
     for i in range(n):
@@ -330,7 +377,7 @@ def aba(parent, rotation, translation, axis, inertia, armature, base_acceleratio
 @njit(cache=True)
 def coupled_step(state, torque, applied, period, substeps, coupling, limit, k, r, ds, bl, bm,
                  jm, jl, friction, parent, rotation, translation, axis, inertia, armature,
-                 base_acceleration, deriv, stage_state, link_torque, work):
+                 base_acceleration, planar, deriv, stage_state, link_torque, work):
     """One period of ``CoupledRobotPlant.step`` in place on ``state`` (4, N): torque clip
     into ``applied``, ``substeps`` RK4 steps (``coupled_stage``, then :func:`aba`, or
     ``link_torque / jl`` without coupling, per stage; ``coupled_finish``). ``work`` is
@@ -347,7 +394,7 @@ def coupled_step(state, torque, applied, period, substeps, coupling, limit, k, r
                           link_torque)
             if coupling:
                 aba(parent, rotation, translation, axis, inertia, armature, base_acceleration,
-                    stage_state[2], stage_state[3], link_torque, deriv[stage, 3],
+                    planar, stage_state[2], stage_state[3], link_torque, deriv[stage, 3],
                     es, vel, bias, ia, pa, u_vec, d, u, acc, tmp)
             else:
                 for i in range(n):
@@ -357,7 +404,7 @@ def coupled_step(state, torque, applied, period, substeps, coupling, limit, k, r
 
 @njit(cache=True)
 def gravity_reference(parent, rotation, translation, axis, inertia, armature,
-                      base_acceleration, per_r, per_k, taus, two_h, h_sq, two_h3, q, v, a, j,
+                      base_acceleration, planar, per_r, per_k, taus, two_h, h_sq, two_h3, q, v, a, j,
                       torque, position, velocity, acceleration, jerk, g, w, qs, es, acc,
                       force):
     """``GravityFeedforward.reference(q, v, a, j)`` into ``torque, position, velocity,
@@ -369,7 +416,7 @@ def gravity_reference(parent, rotation, translation, axis, inertia, armature,
     Work: ``g`` (N,), ``w`` (4, N), ``qs`` (N,), and :func:`gravity_torque`'s."""
     n = q.shape[0]
     gravity_torque(parent, rotation, translation, axis, inertia, armature, base_acceleration,
-                   q, g, es, acc, force)
+                   planar, q, g, es, acc, force)
     moving = False
     for i in range(n):
         if v[i] != 0.0 or a[i] != 0.0 or j[i] != 0.0:
@@ -388,7 +435,7 @@ def gravity_reference(parent, rotation, translation, axis, inertia, armature,
         for i in range(n):
             qs[i] = q[i] + v[i] * t1 + a[i] * t2 + j[i] * t3
         gravity_torque(parent, rotation, translation, axis, inertia, armature,
-                       base_acceleration, qs, w[m], es, acc, force)
+                       base_acceleration, planar, qs, w[m], es, acc, force)
         for i in range(n):
             w[m, i] = w[m, i] * per_k[i]
     for i in range(n):
@@ -418,8 +465,8 @@ def robot_loop(buf, ctrl_period, delay, x_hat, ctrl_torque, pending, iota, theta
     ``chain`` and ``ff_chain`` are the plant's and the feedforward's
     :class:`RigidBodyChain` (as tuples); the states are updated in place."""
     n = state.shape[1]
-    f_parent, f_rot, f_trans, f_axis, f_inertia, f_arm, f_base = ff_chain
-    parent, rotation, translation, axis, inertia, armature, base = chain
+    f_parent, f_rot, f_trans, f_axis, f_inertia, f_arm, f_base, f_planar = ff_chain
+    parent, rotation, translation, axis, inertia, armature, base, planar = chain
     y = np.empty(n)
     tau = np.empty(n)
     g_t, g_p, g_v = np.empty(n), np.empty(n), np.empty(n)
@@ -430,7 +477,7 @@ def robot_loop(buf, ctrl_period, delay, x_hat, ctrl_torque, pending, iota, theta
     work = make_work(n)
     for t in range(position.shape[0]):
         gravity_reference(f_parent, f_rot, f_trans, f_axis, f_inertia, f_arm, f_base,
-                          ff_per_r, ff_per_k, taus, two_h, h_sq, two_h3, position[t],
+                          f_planar, ff_per_r, ff_per_k, taus, two_h, h_sq, two_h3, position[t],
                           velocity[t], acceleration[t], jerk[t], g_t, g_p, g_v, g_a, g_j,
                           g0, w, qs, es, acc, force)
         for i in range(n):
@@ -440,7 +487,8 @@ def robot_loop(buf, ctrl_period, delay, x_hat, ctrl_torque, pending, iota, theta
                         theta_f, s, fault, y, g_p, g_v, g_a, g_j, g_t, tau)
         coupled_step(state, tau, applied[t], period, substeps, coupling, limit, k, r, ds, bl,
                      bm, jm, jl, friction, parent, rotation, translation, axis, inertia,
-                     armature, base, deriv, stage_state, link_torque, work)
+                     armature, base, planar, deriv, stage_state, link_torque, work)
         for i in range(n):
             link[t, i] = state[2, i]
             motor[t, i] = state[0, i]
+

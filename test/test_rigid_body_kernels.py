@@ -141,3 +141,22 @@ def test_closed_loop_along_the_path_equals_the_pinocchio_loop(model, robot):
     assert np.max(np.abs(fast_plant.x - plant.x)) <= 1e-9
     assert np.max(np.abs(fast_ctrl.x_hat - ctrl.x_hat)) <= 1e-9
     assert fast_plant.time == pytest.approx(plant.time)
+
+
+@pytest.mark.parametrize('method', ['robust_ff', 'conventional_posesched'])
+def test_path_experiment_with_the_compiled_plant_equals_the_pinocchio_one(model, robot, method):
+    """``simulate_path`` (fj-experiment path) on the compiled plant against the pinocchio
+    plant, the short path: link angles to 1e-9 rad, torques to 1e-6 N m (in fact the
+    encoder counts never differ, so the controllers see the same inputs)."""
+    from fj_control.experiments import path as pe
+    from fj_control.experiments.grid import GainBook
+    from fj_control.experiments.path.control import design_ratios
+    short = pe.RoundedRectangle(centre=(2.1, 0.0, 0.5), size=(0.3, 0.4), radius=0.08)
+    ref = pe.path_trajectory(model, robot.joints, short, robot.controller.period)
+    ratios = design_ratios(model, robot.joints, ref.q[0])
+    books = [GainBook(j, robot.controller) for j in robot.joints]
+    (link, torque), (fast_link, fast_torque) = (
+        pe.simulate_path(method, ref, model, robot.joints, robot, ratios, books,
+                         rigid_body=body) for body in ('pinocchio', 'compiled'))
+    assert np.max(np.abs(fast_link - link)) <= 1e-9
+    assert np.max(np.abs(fast_torque - torque)) <= 1e-6

@@ -187,20 +187,21 @@ def coupled_controller(joints: Sequence[JointParams], robot: RobotConfig, ratios
 
 
 def simulate_coupled(ref: PathTrajectory, model: RobotModel, joints, robot: RobotConfig,
-                     ratios, design: CoupledDesign = COUPLED_DESIGN, derivatives: str = 'exact'
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     ratios, design: CoupledDesign = COUPLED_DESIGN, derivatives: str = 'exact',
+                     rigid_body: str = 'compiled') -> tuple[np.ndarray, np.ndarray]:
     """robust_ff_coupled along ``ref`` on the coupled plant; link angles and torques (n, 6).
 
     ``derivatives``: ``'exact'`` the reference's own (jerk, and snap by
     :func:`reference_snap`), or ``'trajectory'`` those the controller node takes from the
-    quintic segments of the reference's dense points (:func:`trajectory_reference`)."""
+    quintic segments of the reference's dense points (:func:`trajectory_reference`).
+    ``rigid_body``: the plant's (``CoupledRobotPlant``), compiled by default."""
     if derivatives not in DERIVATIVES:
         raise ValueError(f'derivatives must be one of {DERIVATIVES}, got {derivatives!r}')
     if derivatives == 'trajectory':
         ref = trajectory_reference(ref)
     ctrl = coupled_controller(joints, robot, ratios, design)
     feedforward = FlatFeedforward(model, joints)
-    plant = CoupledRobotPlant(joints, model, robot.controller.period)
+    plant = CoupledRobotPlant(joints, model, robot.controller.period, rigid_body=rigid_body)
     plant.reset(ref.q[0], preload=True)
     ctrl.reset(plant.measured_motor_angle)
     snap = reference_snap(ref)

@@ -52,7 +52,8 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
              path: RoundedRectangle | None = None, figures: bool = True,
              details: bool = False, gravity: str = 'drive', damping: bool = True,
              pose_gain: bool = True, redesign_period: float = REDESIGN_PERIOD,
-             grid_points: int = GRID_POINTS, **trajectory_options):
+             grid_points: int = GRID_POINTS, rigid_body: str = 'compiled',
+             **trajectory_options):
     """Run the sec. 4.2 path for each method; one row per method (CSV/figures in ``out_dir``).
 
     Rows: ``method``, ``max_path_error_mm``, ``rms_path_error_mm``, ``duration_s`` (the
@@ -69,7 +70,10 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
     reference of the same path (``coupled.smooth_path_trajectory``, built once, 0.11 s
     longer) with the coupled inverse model (``coupled.simulate_coupled``); its ``zeta_min``
     is that of its own loop (``coupled.coupled_damping``). With ``details`` returns a
-    :class:`PathRun` instead of the rows.
+    :class:`PathRun` instead of the rows. ``rigid_body``: the plant's rigid-body dynamics
+    and gravity feedforward compiled (default) or through pinocchio, the reference
+    (:func:`simulate_path`; the rows agree to rounding). The damping is linearised on
+    the pinocchio plant either way.
     """
     robot = robot or load_robot()
     model = model or RobotModel()
@@ -92,13 +96,15 @@ def run_path(out_dir: Path | str | None = None, methods: Sequence[str] = PATH_ME
         if method == COUPLED_METHOD:      # its own C^4 reference of the same path (coupled.py)
             smooth = smooth or smooth_path_trajectory(model, joints, path, robot.controller.period)
             log = SimulationLog(smooth.t, smooth.duration, reference=smooth)
-            link, torque = simulate_coupled(smooth, model, joints, robot, ratios)
+            link, torque = simulate_coupled(smooth, model, joints, robot, ratios,
+                                            rigid_body=rigid_body)
         else:
             log = SimulationLog(ref.t, ref.duration)
             link, torque = simulate_path(method, ref, model, joints, robot, ratios, books,
                                          gravity=gravity, pose_gain=pose_gain,
                                          redesign_period=redesign_period,
-                                         grid_points=grid_points, log=log)
+                                         grid_points=grid_points, log=log,
+                                         rigid_body=rigid_body)
         tool = tool_points(model, link)
         error = distance(tool)
         run.tool[method], run.error[method], run.torque[method] = tool, error, torque
@@ -170,6 +176,10 @@ def main_path(argv: list[str] | None = None) -> int:
     parser.add_argument('--redesign-ms', type=float, default=1e3 * REDESIGN_PERIOD,
                         help='design switching period of the *_posesched methods [ms]')
     parser.add_argument('--no-figures', action='store_true')
+    parser.add_argument('--rigid-body', default='compiled', choices=('compiled', 'pinocchio'),
+                        help="the plant's rigid-body dynamics and the gravity feedforward: "
+                             'compiled (default) or through pinocchio (the reference; the '
+                             'same rows to rounding)')
     args = parser.parse_args(argv)
     try:
         robot = load_robot(args.config)
@@ -179,7 +189,8 @@ def main_path(argv: list[str] | None = None) -> int:
     try:
         run = run_path(args.out, tuple(dict.fromkeys(args.methods)), robot,
                        figures=not args.no_figures, details=True, gravity=args.gravity,
-                       pose_gain=not args.no_pose_gain, redesign_period=1e-3 * args.redesign_ms)
+                       pose_gain=not args.no_pose_gain, redesign_period=1e-3 * args.redesign_ms,
+                       rigid_body=args.rigid_body)
     except Exception as exc:            # noqa: BLE001  one line, status 1, not a traceback
         print(f'fj-experiment path: failed: {type(exc).__name__}: {exc}', file=sys.stderr)
         return 1

@@ -91,8 +91,8 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
                   ratios, books, gravity_axes=GRAVITY_AXES, gravity: str = 'drive',
                   coupling: bool = True, pose_gain: bool = True,
                   redesign_period: float = REDESIGN_PERIOD, grid_points: int = GRID_POINTS,
-                  bumpless: bool | None = None, log: SimulationLog | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  bumpless: bool | None = None, log: SimulationLog | None = None,
+                  rigid_body: str = 'compiled') -> tuple[np.ndarray, np.ndarray]:
     """Run one method along ``ref`` on the coupled plant; link angles and torques (n, 6).
 
     ``ref`` is the path's reference; a shaper runs its shaped version
@@ -127,6 +127,13 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
     * ``'none'``: no compensation (the integrators carry gravity).
 
     ``log``, if given, is filled in (:class:`SimulationLog`).
+
+    ``rigid_body``: the plant's rigid-body dynamics, ``'compiled'`` (default: the period
+    in one compiled call, ``CoupledRobotPlant(rigid_body='compiled')``) or
+    ``'pinocchio'``, the reference (``test_rigid_body_kernels``). The gravity feedforward
+    stays on pinocchio either way: the controllers whose compensator is unstable on its
+    own (robust_ff) amplify a rounding-level difference in their reference, unseen while
+    the encoder counts agree, by ~1e9 in 0.25 s.
     """
     if gravity not in GRAVITY_MODES:
         raise ValueError(f'gravity must be one of {GRAVITY_MODES}, got {gravity!r}')
@@ -143,7 +150,7 @@ def simulate_path(method: str, ref: PathTrajectory, model: RobotModel, joints, r
         current = np.array(grid.start)
         if bumpless is None:          # the integrator carries the command only without ff
             bumpless = not method_setup(method).feedforward
-    plant = CoupledRobotPlant(joints, model, period, coupling=coupling)
+    plant = CoupledRobotPlant(joints, model, period, coupling=coupling, rigid_body=rigid_body)
     plant.reset(ref.q[0], preload=True)
     ctrl.reset(plant.measured_motor_angle)
     feedforward = GravityFeedforward(model, joints, gravity_axes)
