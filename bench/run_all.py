@@ -137,13 +137,16 @@ def table(m: dict) -> str:
                  'run_closed_loop, incl. building controller, references and plant'))
     if 'robot' in m:
         r = m['robot']
-        rows.append(('offline six-axis robot, coupled plant + gravity feedforward [x real time]',
+        rows.append(('offline six-axis robot, coupled plant + gravity feedforward, compiled '
+                     'loop [x real time]',
                      f'{r["rtf"]:.1f}', '1 run of 1 s',
+                     f'previous path (pinocchio aba, tick by tick) {r["aba_rtf"]:.1f}; '
                      f'decoupled joints {r["decoupled_rtf"]:.1f}; numpy plant step '
-                     f'{m["robot_numpy"]["rtf"]:.1f} '
+                     f'{m["robot_numpy"]["aba_rtf"]:.1f} '
                      f'(plant {_med(m["robot_numpy"]["plant"]):.0f} us)',
-                     'per tick: ' + ', '.join(f'{k} {_med(r[k]):.1f} us (p99 {_p99(r[k]):.1f})'
-                                              for k in ('gravity', 'controller', 'plant'))))
+                     'previous path per tick: '
+                     + ', '.join(f'{k} {_med(r[k]):.1f} us (p99 {_p99(r[k]):.1f})'
+                                 for k in ('gravity', 'controller', 'plant'))))
     base = m['lockstep']['single']['realtime_factor']
     for name, r in m['lockstep'].items():
         cpu = ', '.join(f'{k} {v:.0f} %' for k, v in r['cpu_percent'].items())
@@ -280,10 +283,12 @@ def headline(m: dict) -> dict:
         'offline_batched_fused_joint_s_per_s':
             _med(m['batched']['fused_joint_sim_s_per_wall_s']),
         'robot_coupled_realtime_factor': m['robot']['rtf'],
+        'robot_coupled_aba_realtime_factor': m['robot']['aba_rtf'],
+        'robot_coupled_max_link_difference_rad': m['robot']['max_link_difference_rad'],
         'robot_decoupled_realtime_factor': m['robot']['decoupled_rtf'],
         'robot_gravity_feedforward_us_median': _med(m['robot']['gravity']),
         'robot_coupled_plant_step_us_median': _med(m['robot']['plant']),
-        'robot_coupled_numpy_plant_realtime_factor': m['robot_numpy']['rtf'],
+        'robot_coupled_numpy_plant_realtime_factor': m['robot_numpy']['aba_rtf'],
         'robot_coupled_numpy_plant_step_us_median': _med(m['robot_numpy']['plant']),
         'robot_controller_step_us_median': _med(m['robot']['controller']),
         'lmi_solve_ms_median': _med(m['synthesis']['lmi_solve_us']) / 1e3,
@@ -478,7 +483,10 @@ def analysis_floor(m: dict, h: dict) -> str:
 * **Offline, 6 joints**: tick by tick {_med(off["today"]):.1f}x real time with the compiled
   kernels, {_med(off["numpy"]):.1f}x with the numpy ones; the fused compiled loop
   {_med(off["fused"]):.0f}x (target 200x: {"met" if _med(off["fused"]) >= 200 else "missed"}).
-  Coupled six-axis robot {h["robot_coupled_realtime_factor"]:.1f}x (target 20x): per tick the
+  Coupled six-axis robot {h["robot_coupled_realtime_factor"]:.1f}x (target 20x), the whole
+  loop compiled (``fj_plant_sim.robot_loop``; link angles within
+  {h["robot_coupled_max_link_difference_rad"]:.0e} rad of the previous path). The previous
+  path, tick by tick, {h["robot_coupled_aba_realtime_factor"]:.1f}x: per tick the
   coupled plant {h["robot_coupled_plant_step_us_median"]:.0f} us (pinocchio ``aba`` 16 times,
   the RK4 arithmetic compiled; the numpy step
   {h["robot_coupled_numpy_plant_step_us_median"]:.0f} us, whole loop

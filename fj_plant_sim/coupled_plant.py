@@ -29,7 +29,8 @@ springs and dampers, over the flange-down workspace grid and the path of
 gives ``h |lambda| = 0.19``: far inside RK4's stability region (``|h lambda| < 2.8`` on
 the imaginary axis), with amplitude error per step ``~ (h w)^6 / 144 ~ 3e-7`` and phase
 error ``~ (h w)^5 / 120 ~ 2e-6`` rad. (Along the sec. 4.2 path, 16 substeps instead of 4
-change the path error by < 0.001 mm.) One period costs about 0.2 ms (16 ``aba`` calls).
+change the path error by < 0.001 mm.) One period costs about 0.2 ms (16 ``aba`` calls);
+with ``rigid_body='compiled'`` (``rigid_body_kernels``) about 20 us.
 
 ``coupling=False`` replaces ``M(q)`` by ``diag(link_inertia)`` of the joints given (the
 configured inertia, times whatever ratio the caller applied with ``at_inertia``) and drops
