@@ -404,9 +404,9 @@ def coupled_step(state, torque, applied, period, substeps, coupling, limit, k, r
 
 @njit(cache=True)
 def gravity_reference(parent, rotation, translation, axis, inertia, armature,
-                      base_acceleration, planar, per_r, per_k, taus, two_h, h_sq, two_h3, q, v, a, j,
-                      torque, position, velocity, acceleration, jerk, g, w, qs, es, acc,
-                      force):
+                      base_acceleration, planar, per_r, per_k, taus, two_h, h_sq, two_h3,
+                      q, v, a, j, torque, position, velocity, acceleration, jerk, g, w, qs,
+                      es, acc, force):
     """``GravityFeedforward.reference(q, v, a, j)`` into ``torque, position, velocity,
     acceleration, jerk`` (N,): ``g = g(q)``, ``w_0 = g per_k``; at rest the shift ``w_0``
     alone, else ``w(tau) = g(q + v tau + a tau^2/2 + j tau^3/6) per_k`` at the four
