@@ -163,8 +163,10 @@ def test_fj_sim_run_records_a_lockstep_run(context, tmp_path):
     try:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(probe)
-        assert _spin_until(executor, lambda: (len(ticks) >= 100 and diagnostics)
-                           or proc.poll() is not None, max_rounds=6000), 'fj-sim did not tick'
+        # two /diagnostics messages: the recorder in fj-sim had the first one in hand for
+        # a second (it could still be on its way when the probe saw it)
+        assert _spin_until(executor, lambda: (len(ticks) >= 100 and len(diagnostics) >= 2)
+                           or proc.poll() is not None, max_rounds=9000), 'fj-sim did not tick'
         assert proc.poll() is None
     finally:
         proc.send_signal(signal.SIGINT)
