@@ -49,6 +49,7 @@ class Config:
     pin: bool = False        # plant on CPU 0, controller on CPU 1 (sched_setaffinity)
     description: str = ''
     realtime: int = 0        # SCHED_FIFO priority + gc.freeze() in every process (0: off)
+    direct: bool = False     # combined, coupled by nodes.composed.DirectLoop (no DDS hop)
 
 
 #: CPU of each process when a configuration pins them.
@@ -65,11 +66,15 @@ CONFIGS = {c.name: c for c in (
            'EventsExecutor'),
     Config('events_fifo', 'events', realtime=50, description='as events, every process at '
            'SCHED_FIFO 50 with gc.freeze() after start-up (fj_control.nodes.realtime)'),
+    Config('composed_direct', 'events', True, direct=True, description='one process, '
+           'EventsExecutor, plant and controller coupled by nodes.composed.DirectLoop '
+           '(sim_composed: no DDS hop in the loop; the topics are still published)'),
     Config('events_pinned', 'events', pin=True, description='as events, plant pinned to CPU 0 '
            'and the controller to CPU 1 (not run by make bench: no gain seen here)'),
 )}
 #: The configurations ``make bench`` runs, and the one its headline figures come from.
-BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events', 'events_fifo')
+BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events', 'events_fifo',
+                 'composed_direct')
 HEADLINE = 'events'
 
 
@@ -133,6 +138,7 @@ def _timed_plant(context, robot, capacity: int, sim_mode: str = 'realtime'):
             self.count = 0
             self.index: dict[int, int] = {}
             self.first_torque = False
+            self.direct = False     # set when a DirectLoop hands torques to apply_torque
             self._encoder_pub = _TimedPublisher(self._encoder_pub, self._noted_publish)
 
         def _realtime_tick(self) -> None:
@@ -142,17 +148,24 @@ def _timed_plant(context, robot, capacity: int, sim_mode: str = 'realtime'):
 
         def _noted_publish(self, msg) -> None:
             if self.count < capacity:
-                self.index[stamp_to_ns(msg.header.stamp)] = self.count
+                self.index[self.tick_ns] = self.count      # the stamp being published
                 self.t_pub[self.count] = time.perf_counter_ns()
                 self.count += 1
 
-        def _on_torque(self, msg) -> None:
-            now = time.perf_counter_ns()
-            k = self.index.pop(stamp_to_ns(msg.header.stamp), None)
+        def _note_torque(self, stamp_ns: int, now: int) -> None:
+            k = self.index.pop(stamp_ns, None)
             if k is not None:
                 self.t_recv[k] = now
                 self.first_torque = True
+
+        def _on_torque(self, msg) -> None:
+            self._note_torque(stamp_to_ns(msg.header.stamp), time.perf_counter_ns())
             super()._on_torque(msg)
+
+        def apply_torque(self, stamp, effort) -> None:
+            if self.direct:          # no torque message: the controller calls this directly
+                self._note_torque(int(stamp), time.perf_counter_ns())
+            super().apply_torque(stamp, effort)
 
     overrides = robot_overrides(robot) + [Parameter('sim_mode', value=sim_mode)]
     return TimedPlant(context=context, parameter_overrides=overrides)
@@ -272,6 +285,11 @@ def _child(args) -> int:
     if args.child in ('plant', 'both'):
         plant = _timed_plant(context, robot, capacity, args.sim)
         nodes.append(plant)
+    loop = None
+    if args.direct:   # sim_composed's coupling (nodes/composed.py)
+        from fj_control.nodes.composed import DirectLoop
+        loop = DirectLoop(nodes[0], plant)
+        plant.direct = True
     executor = _make_executor(args.executor, context)
     for node in nodes:
         executor.add_node(node)
@@ -285,9 +303,15 @@ def _child(args) -> int:
         executor.spin()
     deadline = time.monotonic() + args.startup_timeout + total
     phase, start, counters0, t_start = 'waiting', 0, {}, 0.0
+    if loop is not None:
+        loop.start()
     try:
         while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            if loop is None:
+                executor.spin_once(timeout_sec=0.1)
+            else:              # as nodes.composed.spin_composed
+                executor.spin_once(timeout_sec=0.0 if loop.pending else 0.1)
+                loop.run_pending()
             if plant is None or phase == 'done':
                 continue
             now = time.monotonic()
@@ -364,6 +388,8 @@ def _spawn(role: str, config: Config, domain: int, duration: float, warmup: floa
         cmd += ['--cpu', str(PIN[role])]
     if config.realtime:
         cmd += ['--realtime', str(config.realtime)]
+    if config.direct:
+        cmd += ['--direct']
     return subprocess.Popen(cmd, env=_ros_env(domain), stdout=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parent.parent)
 
@@ -499,6 +525,7 @@ def main(argv=None) -> int:
     parser.add_argument('--sim', default='realtime', help=argparse.SUPPRESS)
     parser.add_argument('--cpu', type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument('--realtime', type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument('--direct', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--result', help=argparse.SUPPRESS)
     parser.add_argument('--startup-timeout', type=float, default=60.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

@@ -47,11 +47,11 @@ from fj_control.nodes.coupled_option import make_servo    # robust_ff_coupled (i
 from fj_control.nodes import (LIVE_RANGES, declare_robot, declare_robot_model, descriptor,
                               run_node)
 from fj_msgs_py import qos, topics
-from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, fill_joint_state,
-                                fill_labelled, joint_state_to_arrays, make_diagnostic,
-                                make_diagnostic_array, make_joint_state, msg_to_gains,
-                                stamp_to_ns)
+from fj_msgs_py.convert import (NameIndex, controller_state_to_msg, joint_state_to_arrays,
+                                make_diagnostic, make_diagnostic_array, make_joint_state,
+                                msg_to_gains, stamp_to_ns)
 from fj_msgs_py.cdr import parse_trajectory_bytes
+from fj_msgs_py.raw import SerializedTemplate
 from fj_msgs_py.validate import validate_gains, validate_joint_state
 
 from fj_control.core import feasibility
@@ -163,7 +163,13 @@ class ControllerNode(Node):
         self._limits = np.array([j.position_limits for j in self.robot.joints])
         self._torque_msg = make_joint_state(names, 0, effort=np.zeros(n))
         self._state_msg = controller_state_to_msg(names, np.zeros((n, 7)))
+        # per tick only the stamp and the values change: published as patched CDR bytes
+        # (fj_msgs_py/raw.py; the same bytes as the messages filled by fill_joint_state and
+        # fill_labelled, without rclpy's conversion of the message at each publish)
+        self._torque_raw = SerializedTemplate(self._torque_msg, ('effort',))
+        self._state_raw = SerializedTemplate(self._state_msg, ('data',), stamp=None)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._clock_handle = self.get_clock().handle    # now() without an rclpy Time per tick
         self.last_rejection = ''
         self.counters = dict(trajectories_too_large=0, trajectories_scaled=0,
                              gains_rejected_early=0, gains_too_large=0)
@@ -242,11 +248,14 @@ class ControllerNode(Node):
                                                  clock=self._steady)
 
     def _publish_torque(self, stamp, torque) -> None:
-        fill_joint_state(self._torque_msg, stamp, effort=torque)
-        self._torque_pub.publish(self._torque_msg)
+        """TORQUE_COMMAND stamped ``stamp`` (int ns or a ``Time``) with ``torque`` (N,)."""
+        stamp_ns = int(stamp) if isinstance(stamp, (int, np.integer)) else stamp_to_ns(stamp)
+        raw = self._torque_raw
+        raw.set_stamp(stamp_ns)
+        raw.set('effort', torque)
+        self._torque_pub.publish(raw.data())
         if self.torque_sink is not None:     # composed process (nodes/composed.py)
-            self.torque_sink(int(stamp) if isinstance(stamp, (int, np.integer))
-                             else stamp_to_ns(stamp), torque)
+            self.torque_sink(stamp_ns, torque)
 
     # --- callbacks --------------------------------------------------------------------
 
@@ -258,21 +267,23 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
             return
         position, _, _ = joint_state_to_arrays(msg, self._names)
-        self.on_encoder_sample(stamp_to_ns(msg.header.stamp), position, msg.header.stamp)
+        self.on_encoder_sample(stamp_to_ns(msg.header.stamp), position)
 
-    def on_encoder_sample(self, stamp_ns: int, position, stamp=None) -> None:
+    def on_encoder_sample(self, stamp_ns: int, position) -> None:
         """One tick for the motor angles ``position`` (the node's joint order) stamped
         ``stamp_ns``: the encoder callback without its message, which the composed process's
         bridge or plant calls directly (``nodes/composed.py``)."""
         out, reason = self.servo.on_encoder(stamp_ns, position, self._now(),
-                                            self.get_clock().now().nanoseconds)
+                                            self._clock_handle.get_now().nanoseconds)
         if out is None:
             self.get_logger().warning(f'encoder message dropped: {reason}',
                                       throttle_duration_sec=1.0)
             return
-        self._publish_torque(stamp_ns if stamp is None else stamp, out.torque)
+        self._publish_torque(stamp_ns, out.torque)
         if not out.repeated:
-            self._state_pub.publish(fill_labelled(self._state_msg, out.state))
+            state = self._state_raw
+            state.set('data', out.state.reshape(-1))
+            self._state_pub.publish(state.data())
             self.jtc_state.on_tick(out)            # ~/controller_state (nodes/jtc_state.py)
         if self._worker.has_results:       # after the torque is out: never delays it
             self._take_prepared()

@@ -26,10 +26,14 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from control_msgs.msg import JointTrajectoryControllerState
 from fj_control.nodes import descriptor
 from fj_msgs_py import qos
+from fj_msgs_py.raw import SerializedTemplate
 
 #: Name of the topic (private: /controller/controller_state).
 TOPIC = '~/controller_state'
 NS_PER_S = 1_000_000_000
+#: The arrays of the message a tick writes (``SerializedTemplate`` paths).
+ARRAYS = ('reference.positions', 'reference.velocities', 'feedback.positions',
+          'feedback.velocities', 'error.positions', 'error.velocities', 'output.effort')
 
 
 def fill_state(msg: JointTrajectoryControllerState, stamp_ns: int, state: np.ndarray,
@@ -48,6 +52,21 @@ def fill_state(msg: JointTrajectoryControllerState, stamp_ns: int, state: np.nda
     return msg
 
 
+def fill_raw(raw: SerializedTemplate, stamp_ns: int, state: np.ndarray,
+             torque: np.ndarray) -> bytes:
+    """As :func:`fill_state`, into ``raw`` (a template of ``ARRAYS``): the serialized message."""
+    views = raw.views
+    raw.set_stamp(stamp_ns)
+    views['reference.positions'][:] = state[:, 0]
+    views['reference.velocities'][:] = state[:, 1]
+    views['feedback.positions'][:] = state[:, 3]
+    views['feedback.velocities'][:] = state[:, 4]
+    np.subtract(state[:, 0], state[:, 3], out=views['error.positions'])
+    np.subtract(state[:, 1], state[:, 4], out=views['error.velocities'])
+    raw.set('output.effort', torque)
+    return raw.data()
+
+
 class JtcStatePublisher:
     """Declares ``controller_state_decimation`` on ``node`` and publishes ``TOPIC``."""
 
@@ -64,6 +83,11 @@ class JtcStatePublisher:
             output=JointTrajectoryPoint())
         if hasattr(self._msg, 'speed_scaling_factor'):     # control_msgs >= 5.3
             self._msg.speed_scaling_factor = 1.0
+        n = len(self._msg.joint_names)
+        fill_state(self._msg, 0, np.zeros((n, 7)), np.zeros(n))   # the layout of every tick
+        # published as patched CDR bytes (fj_msgs_py/raw.py): the bytes fill_state's message
+        # serializes to, without converting the nested points at each publish (25 us)
+        self._raw = SerializedTemplate(self._msg, ARRAYS)
         self._ticks = 0
         self.published = 0
 
@@ -72,5 +96,5 @@ class JtcStatePublisher:
         due = self._ticks % self.decimation == 0
         self._ticks += 1
         if due:
-            self._publisher.publish(fill_state(self._msg, out.stamp_ns, out.state, out.torque))
+            self._publisher.publish(fill_raw(self._raw, out.stamp_ns, out.state, out.torque))
             self.published += 1

@@ -53,9 +53,10 @@ from fj_control.core.robot_model import JOINTS as URDF_JOINTS
 from fj_control.core.servo import NS_PER_S, per_joint, validate_per_joint
 from fj_control.nodes import declare_robot, declare_robot_model, descriptor, run_node
 from fj_msgs_py import qos, topics
-from fj_msgs_py.convert import (NameIndex, fill_joint_state, joint_state_to_arrays, make_clock,
+from fj_msgs_py.convert import (NameIndex, joint_state_to_arrays, make_clock,
                                 make_diagnostic, make_diagnostic_array, make_joint_state,
                                 stamp_to_ns)
+from fj_msgs_py.raw import SerializedTemplate
 from fj_msgs_py.validate import validate_joint_state
 from fj_plant_sim.coupled_plant import CoupledRobotPlant
 from fj_plant_sim.joint_plant import JointPlant
@@ -159,6 +160,11 @@ class PlantNode(Node):
         self._encoder_msg = make_joint_state(names, 0, position=np.zeros(n),
                                              velocity=np.zeros(n))
         self._link_msg = make_joint_state(names, 0, position=np.zeros(n), velocity=np.zeros(n))
+        # per tick only the stamp and the values change: published as patched CDR bytes
+        # (fj_msgs_py/raw.py: the bytes of the messages fill_joint_state would give)
+        self._encoder_raw = SerializedTemplate(self._encoder_msg, ('position', 'velocity'))
+        self._link_raw = SerializedTemplate(self._link_msg, ('position', 'velocity'))
+        self._clock_raw = SerializedTemplate(make_clock(0), stamp='clock')
         self.tick = 0
         self.tick_ns = 0
         self.started = False
@@ -230,15 +236,22 @@ class PlantNode(Node):
         stamp = self.tick_ns
         p = self.plant
         if self.sim_mode == 'lockstep':
-            self._clock_pub.publish(make_clock(stamp))
+            self._clock_raw.set_stamp(stamp)
+            self._clock_pub.publish(self._clock_raw.data())
         # the encoders first: the controller's tick starts while the link state goes out
-        self._encoder_pub.publish(fill_joint_state(self._encoder_msg, stamp,
-                                                   position=p.measured_motor_angle,
-                                                   velocity=p.motor_velocity))
+        angle = p.measured_motor_angle
+        raw = self._encoder_raw
+        raw.set_stamp(stamp)
+        raw.set('position', angle)
+        raw.set('velocity', p.motor_velocity)
+        self._encoder_pub.publish(raw.data())
         if self.encoder_sink is not None:    # composed process (nodes/composed.py)
-            self.encoder_sink(stamp, p.measured_motor_angle)
-        self._link_pub.publish(fill_joint_state(self._link_msg, stamp, position=p.link_angle,
-                                                velocity=p.link_velocity))
+            self.encoder_sink(stamp, angle)
+        raw = self._link_raw
+        raw.set_stamp(stamp)
+        raw.set('position', p.link_angle)
+        raw.set('velocity', p.link_velocity)
+        self._link_pub.publish(raw.data())
         self._last_publish = time.monotonic()   # = steady_seconds(self._steady), cheaper
 
     @property
