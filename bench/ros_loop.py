@@ -285,12 +285,13 @@ def _child(args) -> int:
     if args.child in ('plant', 'both'):
         plant = _timed_plant(context, robot, capacity, args.sim)
         nodes.append(plant)
-    loop = None
-    if args.direct:   # sim_composed's coupling (nodes/composed.py)
-        from fj_control.nodes.composed import DirectLoop
-        loop = DirectLoop(nodes[0], plant)
-        plant.direct = True
+    loop = tasks = None
     executor = _make_executor(args.executor, context)
+    if args.direct:   # sim_composed's coupling (nodes/composed.py)
+        from fj_control.nodes import composed
+        loop = composed.DirectLoop(nodes[0], plant)
+        plant.direct = True
+        tasks = composed.TickTasks(loop, executor) if hasattr(composed, 'TickTasks') else None
     for node in nodes:
         executor.add_node(node)
     if args.realtime:
@@ -307,11 +308,15 @@ def _child(args) -> int:
         loop.start()
     try:
         while not stop.is_set() and context.ok():
-            if loop is None:
+            if tasks is not None:     # as nodes.composed.spin_composed
+                tasks.post()
                 executor.spin_once(timeout_sec=0.1)
-            else:              # as nodes.composed.spin_composed
+                tasks.check()
+            elif loop is not None:     # spin_composed before TickTasks (for comparisons)
                 executor.spin_once(timeout_sec=0.0 if loop.pending else 0.1)
                 loop.run_pending()
+            else:
+                executor.spin_once(timeout_sec=0.1)
             if plant is None or phase == 'done':
                 continue
             now = time.monotonic()

@@ -23,8 +23,12 @@ heartbeat consumer written at bring-up, the command watchdog, the quick stop in
 In lockstep the source answers a torque with the next sample at once; handing it to the
 controller from inside the torque call would recurse without end and starve the executor
 (trajectories, gains, timers). So a sample that arrives while a tick is running is queued
-and :func:`spin_composed` runs it after one non-blocking ``spin_once``: one tick per
-executor turn, in the same order as two processes, so the same torques (tested).
+and :func:`spin_composed` hands it to the executor as a task (:class:`TickTasks`): it
+runs in the executor's next turn, after whatever (messages, timers) was ready before it,
+one tick per turn, in the same order as two processes, so the same torques (tested). A
+task, not a ``spin_once(timeout_sec=0)`` per tick and the tick after it: with nothing
+else ready, the EventsExecutor's zero-timeout ``spin_once`` costs ~60 us here (it waits
+out its timeout machinery), a task and the ``spin_once`` that runs it ~10 us.
 """
 from __future__ import annotations
 
@@ -144,22 +148,60 @@ class DirectLoop:
             self.source.start()
 
 
+class TickTasks:
+    """Runs ``loop``'s queued lockstep tick as a task of ``executor``: :meth:`post` before
+    each ``spin_once``. At most one task is posted at a time; after :meth:`close` a task
+    still in the executor's queue does nothing (a test may spin the executor on)."""
+
+    def __init__(self, loop: DirectLoop, executor) -> None:
+        self.loop, self.executor = loop, executor
+        self._posted = self._closed = False
+        self._error: BaseException | None = None
+
+    def post(self) -> None:
+        """Post the queued tick, if one is queued and none is posted."""
+        if self.loop.pending and not self._posted:
+            self._posted = True
+            self.executor.create_task(self._run)
+
+    def _run(self) -> None:
+        self._posted = False
+        if self._closed:
+            return
+        try:
+            self.loop.run_pending()
+        except BaseException as exc:  # noqa: BLE001 - raised by check(), in the spinning code
+            self._error = exc
+
+    def check(self) -> None:
+        """Raise what the last tick raised (a task's exception stays in the task)."""
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def close(self) -> None:
+        self._closed = True
+
+
 def spin_composed(stop: threading.Event, loop: DirectLoop, nodes, executor,
                   until=None, start: bool = True) -> None:
-    """Spin ``nodes`` until ``stop``, shutdown or ``until()``; between executor turns, the
-    queued lockstep tick (the turn does not block while one is queued). ``start``: the
+    """Spin ``nodes`` until ``stop``, shutdown or ``until()``; the queued lockstep tick
+    runs as the executor's task (:class:`TickTasks`), one per turn. ``start``: the
     loop's :meth:`DirectLoop.start` first. The executor is shut down only when ``until``
     is None (a test keeps it to spin on)."""
     for node in nodes:
         if node not in executor.get_nodes():
             executor.add_node(node)
+    tasks = TickTasks(loop, executor)
     try:
         if start:
             loop.start()
         while not stop.is_set() and executor.context.ok() and not (until and until()):
-            executor.spin_once(timeout_sec=0.0 if loop.pending else 0.1)
-            loop.run_pending()
+            tasks.post()
+            executor.spin_once(timeout_sec=0.1)
+            tasks.check()
     finally:
+        tasks.close()
         if until is None:
             executor.shutdown(timeout_sec=1.0)
 
