@@ -16,7 +16,8 @@ encapsulation header says) and the arrays (``float64``, bit for bit) into those 
 publishes ``bytes(buffer)``. The bytes decode to the message filled the usual way
 (``fill_joint_state`` and friends), every float bit for bit (``test/test_raw_messages.py``),
 so a subscriber cannot tell the difference. (Only the CDR padding bytes may differ: those
-of ``serialize_message`` are whatever its buffer held.)
+of ``serialize_message`` are whatever its buffer held.) The length is the message's own,
+as a normal ``publish`` sends it, not the longer buffer ``serialize_message`` returns.
 """
 from __future__ import annotations
 
@@ -42,6 +43,28 @@ def _resolve(msg, path: str):
     return msg, leaf
 
 
+def _exact_length(data: bytes, msg_type) -> int:
+    """The length of the message in ``data``: ``serialize_message`` returns a buffer a few
+    bytes longer than the message (212 bytes for a 6-joint JointState whose CDR takes 208,
+    which is what a normal ``publish`` puts on the wire; a reader such as rosbags refuses
+    the longer one). Deserializing raises on a buffer cut short, so the message's length
+    is the shortest prefix that deserializes (bisection)."""
+    def reads(n: int) -> bool:
+        try:
+            deserialize_message(data[:n], msg_type)
+        except Exception:  # noqa: BLE001 - too short (Fast CDR: not enough memory)
+            return False
+        return True
+    low, high = 4, len(data)            # reads(high); the answer is in (low, high]
+    while high - low > 1:
+        mid = (low + high) // 2
+        if reads(mid):
+            high = mid
+        else:
+            low = mid
+    return high
+
+
 def _find_once(buf: bytes, pattern: bytes, what: str) -> int:
     first = buf.find(pattern)
     if first < 0 or buf.find(pattern, first + 1) >= 0:
@@ -62,6 +85,9 @@ class SerializedTemplate:
         base = serialize_message(msg)
         if base[:2] not in _CDR_LE:
             raise ContractError(f'not little-endian CDR (encapsulation {base[:4].hex()})')
+        base = base[:_exact_length(base, self.msg_type)]
+        if len(base) % 4:       # never for these types (they end in 4- or 8-byte fields)
+            raise ContractError(f'serialized length {len(base)} is not a multiple of 4')
         probe = deserialize_message(base, self.msg_type)       # a copy to put sentinels in
         rng = np.random.default_rng(0x5EED)
         sentinels = {}
@@ -77,8 +103,8 @@ class SerializedTemplate:
             parent, leaf = _resolve(probe, stamp)
             t = getattr(parent, leaf)
             t.sec, t.nanosec = 0x5A3C1E2D, 0x2B4D6F1A
-        marked = serialize_message(probe)
-        if len(marked) != len(base):
+        marked = serialize_message(probe)[:len(base)]
+        if _exact_length(marked, self.msg_type) != len(base):
             raise ContractError('the sentinels changed the serialized length')
         self.buffer = bytearray(base)
         self._stamp_offset = None if stamp is None else _find_once(

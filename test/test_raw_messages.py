@@ -94,3 +94,41 @@ def test_refusals():
         raw.set('position', np.zeros(5))
     with pytest.raises(ContractError, match='int32'):
         raw.set_stamp(2 ** 31 * 1_000_000_000)
+
+
+def test_the_bytes_are_what_a_normal_publish_sends():
+    """Over DDS: the same length and the same message as ``publish(msg)`` (a recorder such
+    as rosbags refuses trailing bytes, which ``serialize_message`` leaves)."""
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from fj_msgs_py import qos
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node('raw_probe', context=context, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        got = []
+        node.create_subscription(JointState, '/raw_probe', got.append, qos.STATE, raw=True)
+        pub = node.create_publisher(JointState, '/raw_probe', qos.STATE)
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        msg = make_joint_state(NAMES, 7, position=np.arange(6.0), velocity=np.ones(6))
+        raw = SerializedTemplate(msg, ('position', 'velocity'))
+        pub.publish(msg)
+        pub.publish(raw.data())
+        while len(got) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(got) == 2
+        assert len(got[1]) == len(got[0]) == len(raw.data())
+        assert _equal_bits(deserialize_message(got[1], JointState), msg)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -79,13 +79,20 @@ def config_file(name: str) -> Path | None:
 
 # ------------------------------------------------------------------- spinning ---
 
-def spin_until(executor, done: Callable[[], bool], timeout: float, what: str) -> None:
-    """Spin ``executor`` until ``done()``; RuntimeError after ``timeout`` s of wall time."""
+def spin_until(executor, done: Callable[[], bool], timeout: float, what: str,
+               ticks=None) -> None:
+    """Spin ``executor`` until ``done()``; RuntimeError after ``timeout`` s of wall time.
+    ``ticks``: a ``nodes.composed.TickTasks``, whose queued lockstep tick is posted before
+    each turn (as ``spin_composed``)."""
     deadline = time.monotonic() + timeout
     while not done():
         if time.monotonic() > deadline:
             raise RuntimeError(f'timed out after {timeout:g} s waiting for {what}')
+        if ticks is not None:
+            ticks.post()
         executor.spin_once(timeout_sec=0.05)
+        if ticks is not None:
+            ticks.check()
 
 
 class Recorder(Node):
@@ -191,17 +198,23 @@ def load_reference(executor, servo, recorder, trajectory: JointTrajectory, ratio
 def run_lockstep(robot: RobotConfig, mode: str, trajectory: JointTrajectory, steps: int,
                  start_ns: int, ratios, controller_params: Sequence[Parameter] = (),
                  plant_params: Sequence[Parameter] = (), gain_params: Sequence[Parameter] = (),
-                 timeout: float = 300.0, what: str = 'the run') -> tuple[np.ndarray, np.ndarray]:
+                 timeout: float = 300.0, what: str = 'the run',
+                 direct: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Gain server, controller and plant (lockstep) in one process; send ``trajectory``
     once the gains for ``ratios`` are in, start the plant, record ``steps`` ticks from
     ``start_ns``. Returns (link (steps, N), torque (steps, N)) in the offline convention:
-    row i is tick i: its torque and the link angles at its own time (the encoder instant)."""
+    row i is tick i: its torque and the link angles at its own time (the encoder instant).
+
+    ``direct``: plant and controller coupled by ``nodes.composed.DirectLoop`` (as
+    ``sim_composed``: no DDS hop in the loop, the same torques; the recorder still reads
+    the published topics); False: over DDS, as two nodes."""
     names = robot.names
     period_ns = round(robot.controller.period * NS_PER_S)
     context = rclpy.Context()
     rclpy.init(context=context)
     nodes = []
     executor = EventsExecutor(context=context)   # 2.5x the lockstep rate of SingleThreaded (bench)
+    ticks = None
     try:
         gain, controller, plant = make_nodes(
             context, robot, 'lockstep', mode, controller_params,
@@ -213,19 +226,25 @@ def run_lockstep(robot: RobotConfig, mode: str, trajectory: JointTrajectory, ste
             executor.add_node(node)
         servo = controller.servo
         load_reference(executor, servo, recorder, trajectory, ratios)
-        spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
-                   'the controller to subscribe to the encoders')
+        if direct:
+            from fj_control.nodes.composed import DirectLoop, TickTasks
+            ticks = TickTasks(DirectLoop(controller, plant), executor)
+        else:
+            spin_until(executor, lambda: plant.encoders_subscribed, 30.0,
+                       'the controller to subscribe to the encoders')
         plant.start()
         last_link = start_ns + steps * period_ns
         last_torque = start_ns + (steps - 1) * period_ns
         spin_until(executor, lambda: last_link in recorder.link
-                   and last_torque in recorder.torque, timeout, f'{what} to finish')
+                   and last_torque in recorder.torque, timeout, f'{what} to finish', ticks)
         if servo.faulted:
             raise RuntimeError(f'{what}: controller faulted: {servo.watchdog.reason}')
         link = np.array([recorder.link[start_ns + i * period_ns] for i in range(steps)])
         torque = np.array([recorder.torque[start_ns + i * period_ns] for i in range(steps)])
         return link, torque
     finally:
+        if ticks is not None:
+            ticks.close()
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
@@ -401,7 +420,10 @@ def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> in
     """Bring the system up from the package config files and spin until Ctrl-C.
 
     The nodes' main idiom, with the three nodes in one executor (see
-    ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event).
+    ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event). In
+    lockstep the plant and the controller are coupled by ``nodes.composed.DirectLoop`` on
+    an EventsExecutor (as ``sim_composed``: no DDS hop in the loop; every topic is still
+    published, so a recording is the same).
     """
     if record:
         from fj_control.recording import check_target
@@ -420,7 +442,12 @@ def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> in
                 Parameter('use_sim_time', value=sim_mode == 'lockstep')]))
         nodes[1].get_logger().info(f'fj-sim up: {sim_mode}, mode '
                                    f'{nodes[1].servo.settings.mode}; Ctrl-C to stop')
-        spin_until_stopped(stop, *nodes)
+        if sim_mode == 'lockstep':
+            from fj_control.nodes.composed import DirectLoop, spin_composed
+            spin_composed(stop, DirectLoop(nodes[1], nodes[2]), nodes,
+                          EventsExecutor(context=nodes[0].context))
+        else:
+            spin_until_stopped(stop, *nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
