@@ -26,6 +26,7 @@ from typing import Sequence
 
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
+from rosidl_parser import definition
 
 from fj_msgs_py.convert import NS_PER_S, ContractError
 
@@ -43,26 +44,46 @@ def _resolve(msg, path: str):
     return msg, leaf
 
 
-def _exact_length(data: bytes, msg_type) -> int:
-    """The length of the message in ``data``: ``serialize_message`` returns a buffer a few
-    bytes longer than the message (212 bytes for a 6-joint JointState whose CDR takes 208,
-    which is what a normal ``publish`` puts on the wire; a reader such as rosbags refuses
-    the longer one). Deserializing raises on a buffer cut short, so the message's length
-    is the shortest prefix that deserializes (bisection)."""
-    def reads(n: int) -> bool:
-        try:
-            deserialize_message(data[:n], msg_type)
-        except Exception:  # noqa: BLE001 - too short (Fast CDR: not enough memory)
-            return False
-        return True
-    low, high = 4, len(data)            # reads(high); the answer is in (low, high]
-    while high - low > 1:
-        mid = (low + high) // 2
-        if reads(mid):
-            high = mid
-        else:
-            low = mid
-    return high
+#: Bytes (= alignment in plain CDR) of each primitive type.
+_PRIMITIVE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2,
+              'int16': 2, 'uint32': 4, 'int32': 4, 'float': 4, 'float32': 4, 'uint64': 8,
+              'int64': 8, 'double': 8, 'float64': 8}
+
+
+def _cdr_end(msg, pos: int) -> int:
+    """Offset (from the CDR origin, after the encapsulation header) just past ``msg``
+    serialized from ``pos`` in plain CDR (XCDR1): a primitive aligned to its size, a
+    string as uint32 length (incl. the NUL) and bytes, a sequence as uint32 count and its
+    elements, a nested message member by member."""
+    for slot, kind in zip(msg.__slots__, msg.SLOT_TYPES):
+        pos = _field_end(getattr(msg, slot[1:]), kind, pos)
+    return pos
+
+
+def _field_end(value, kind, pos: int) -> int:
+    if isinstance(kind, definition.BasicType):
+        size = _PRIMITIVE.get(kind.typename)
+        if size is None:
+            raise ContractError(f'type {kind.typename} not supported')
+        return -(-pos // size) * size + size
+    if isinstance(kind, (definition.UnboundedString, definition.BoundedString)):
+        return -(-pos // 4) * 4 + 4 + len(value.encode()) + 1
+    if isinstance(kind, definition.NamespacedType):
+        return _cdr_end(value, pos)
+    if isinstance(kind, definition.AbstractSequence):
+        pos = -(-pos // 4) * 4 + 4
+    elif not isinstance(kind, definition.Array):
+        raise ContractError(f'field type {type(kind).__name__} not supported')
+    for item in value:
+        pos = _field_end(item, kind.value_type, pos)
+    return pos
+
+
+def _exact_length(msg) -> int:
+    """The serialized length of ``msg``: ``serialize_message`` returns a buffer a few bytes
+    longer (212 bytes for a 6-joint JointState whose CDR takes 208, which is what a normal
+    ``publish`` puts on the wire; a reader such as rosbags refuses the longer one)."""
+    return 4 + _cdr_end(msg, 0)
 
 
 def _find_once(buf: bytes, pattern: bytes, what: str) -> int:
@@ -85,9 +106,11 @@ class SerializedTemplate:
         base = serialize_message(msg)
         if base[:2] not in _CDR_LE:
             raise ContractError(f'not little-endian CDR (encapsulation {base[:4].hex()})')
-        base = base[:_exact_length(base, self.msg_type)]
-        if len(base) % 4:       # never for these types (they end in 4- or 8-byte fields)
-            raise ContractError(f'serialized length {len(base)} is not a multiple of 4')
+        length = _exact_length(msg)
+        if length > len(base) or length % 4:   # never for these types (4- or 8-byte ends)
+            raise ContractError(f'serialized length {length} of {len(base)} bytes: not '
+                                f'plain CDR or not a multiple of 4')
+        base = base[:length]
         probe = deserialize_message(base, self.msg_type)       # a copy to put sentinels in
         rng = np.random.default_rng(0x5EED)
         sentinels = {}
@@ -104,7 +127,7 @@ class SerializedTemplate:
             t = getattr(parent, leaf)
             t.sec, t.nanosec = 0x5A3C1E2D, 0x2B4D6F1A
         marked = serialize_message(probe)[:len(base)]
-        if _exact_length(marked, self.msg_type) != len(base):
+        if _exact_length(probe) != len(base):
             raise ContractError('the sentinels changed the serialized length')
         self.buffer = bytearray(base)
         self._stamp_offset = None if stamp is None else _find_once(

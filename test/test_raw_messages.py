@@ -96,38 +96,57 @@ def test_refusals():
         raw.set_stamp(2 ** 31 * 1_000_000_000)
 
 
+def _jtc_template():
+    msg = JointTrajectoryControllerState(
+        joint_names=NAMES, reference=JointTrajectoryPoint(), feedback=JointTrajectoryPoint(),
+        error=JointTrajectoryPoint(), output=JointTrajectoryPoint())
+    fill_state(msg, 9, RNG.normal(size=(6, 7)), RNG.normal(size=6))
+    if hasattr(msg, 'speed_scaling_factor'):
+        msg.speed_scaling_factor = 1.0
+    return msg, ARRAYS, 'header.stamp'
+
+
 def test_the_bytes_are_what_a_normal_publish_sends():
-    """Over DDS: the same length and the same message as ``publish(msg)`` (a recorder such
-    as rosbags refuses trailing bytes, which ``serialize_message`` leaves)."""
+    """Over DDS, for each per-tick message: the same length and the same message as
+    ``publish(msg)`` (a recorder such as rosbags refuses the trailing bytes that
+    ``serialize_message`` leaves)."""
     import time
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from sensor_msgs.msg import JointState
 
     from fj_msgs_py import qos
+    cases = [
+        (make_joint_state(NAMES, 7, position=np.arange(6.0), velocity=np.ones(6)),
+         ('position', 'velocity'), 'header.stamp'),
+        (make_joint_state(NAMES, 7, effort=np.arange(6.0)), ('effort',), 'header.stamp'),
+        (controller_state_to_msg(NAMES, RNG.normal(size=(6, 7))), ('data',), None),
+        (make_clock(3_000_000_007), (), 'clock'),
+        _jtc_template(),
+    ]
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node('raw_probe', context=context, start_parameter_services=False)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
-        got = []
-        node.create_subscription(JointState, '/raw_probe', got.append, qos.STATE, raw=True)
-        pub = node.create_publisher(JointState, '/raw_probe', qos.STATE)
-        deadline = time.monotonic() + 10.0
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        msg = make_joint_state(NAMES, 7, position=np.arange(6.0), velocity=np.ones(6))
-        raw = SerializedTemplate(msg, ('position', 'velocity'))
-        pub.publish(msg)
-        pub.publish(raw.data())
-        while len(got) < 2 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert len(got) == 2
-        assert len(got[1]) == len(got[0]) == len(raw.data())
-        assert _equal_bits(deserialize_message(got[1], JointState), msg)
+        for k, (msg, arrays, stamp) in enumerate(cases):
+            got = []
+            topic = f'/raw_probe_{k}'
+            node.create_subscription(type(msg), topic, got.append, qos.STATE, raw=True)
+            pub = node.create_publisher(type(msg), topic, qos.STATE)
+            deadline = time.monotonic() + 10.0
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            raw = SerializedTemplate(msg, arrays, stamp)
+            pub.publish(msg)
+            pub.publish(raw.data())
+            while len(got) < 2 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            assert len(got) == 2, type(msg).__name__
+            assert len(got[1]) == len(got[0]) == len(raw.data()), type(msg).__name__
+            assert _equal_bits(deserialize_message(got[1], type(msg)), msg)
     finally:
         executor.shutdown()
         node.destroy_node()
