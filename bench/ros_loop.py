@@ -3,9 +3,12 @@
 A 6-joint plant node in real-time mode (timer at the period, zero-order hold) and the
 controller node (mode ``robust``, following a slow dense quintic trajectory) run in
 subprocesses, or both in one process (``combined``), each with its own ROS domain on
-loopback. The plant is instrumented, not changed: the encoder publisher is wrapped to
-note the time just before each ``publish`` and the torque callback notes the time it
-runs; the pair with the same stamp gives the encoder-to-torque latency *at the plant*.
+loopback, or in one process coupled by ``nodes.composed.DirectLoop`` (``composed_direct``,
+as ``sim_composed`` and fj-sim's lockstep: the torque is a direct call, the topics are
+still published). The plant is instrumented, not changed: the encoder publisher is wrapped
+to note the time just before each ``publish`` and the torque callback (``composed_direct``:
+``apply_torque``) notes the time it runs; the pair with the same stamp gives the
+encoder-to-torque latency *at the plant*.
 A period is late when its torque had not arrived when the next tick's timer callback
 started (then the plant steps with the previous torque; the node's own
 ``late_torques`` counter must agree). CPU of each process over the measured window

@@ -199,6 +199,7 @@ class Servo:
         self.inertia_range = np.array([j.inertia_range for j in self.joints], dtype=float)
         self._max_velocity = np.array([j.max_velocity for j in self.joints])
         self._counts = 4.0 * np.array([j.encoder_step for j in self.joints])
+        self._bounds: tuple | None = None     # _plausibility_bounds for one settings object
         self._design_cache: dict[tuple, JointDesign] = {}
         self.design_ratio = np.ones(self.n)
         self.controller = self._new_controller(self.design_ratio, settings.mode)
@@ -510,10 +511,8 @@ class Servo:
         ``encoder_velocity_margin * max_velocity * dt`` (link side, ``dt`` the stamp
         difference) plus four encoder counts.
         """
-        s = self.settings
+        low, high, rate = self._plausibility_bounds()
         link = angle / self.r
-        low = self.position_limits[:, 0] - s.encoder_limit_margin
-        high = self.position_limits[:, 1] + s.encoder_limit_margin
         outside = ~((link >= low) & (link <= high))
         if outside.any():
             i = int(np.argmax(outside))
@@ -521,7 +520,7 @@ class Servo:
                     f'outside its limits [{low[i]:g}, {high[i]:g}] incl. the margin')
         if last is not None and self.measured is not None:
             dt = (stamp_ns - last) / NS_PER_S
-            allowed = s.encoder_velocity_margin * self._max_velocity * self.r * dt + self._counts
+            allowed = rate * dt + self._counts
             jump = np.abs(angle - self.measured)
             over = jump > allowed
             if over.any():
@@ -530,6 +529,20 @@ class Servo:
                         f'(link side) in {dt:.6f} s, more than the velocity limit allows '
                         f'({allowed[i] / self.r[i]:.6g} rad)')
         return ''
+
+    def _plausibility_bounds(self) -> tuple:
+        """``(low, high, rate)`` of :meth:`_implausible` for the current settings, computed
+        once per settings object: ``low/high = position_limits -/+ encoder_limit_margin``,
+        ``rate = encoder_velocity_margin * max_velocity * r`` (the same products in the same
+        order as per tick before, so the same bits)."""
+        s = self.settings
+        bounds = self._bounds
+        if bounds is None or bounds[0] is not s:
+            bounds = self._bounds = (
+                s, self.position_limits[:, 0] - s.encoder_limit_margin,
+                self.position_limits[:, 1] + s.encoder_limit_margin,
+                s.encoder_velocity_margin * self._max_velocity * self.r)
+        return bounds[1:]
 
     def _control_step(self, angle: np.ndarray, ref: ReferenceSample, ref_ns: int) -> np.ndarray:
         """The controller's torque (N,) for the encoder ``angle`` and the reference ``ref``
