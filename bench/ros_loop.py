@@ -19,7 +19,8 @@ Also here: :func:`lockstep` (the plant in lockstep mode: simulated seconds per w
 second) and :func:`idle_cpu` (a controller process spinning with no traffic).
 
 ``python -m bench.ros_loop --config events --duration 10`` runs one configuration and
-prints its figures (``--lockstep``, ``--idle`` for the others); ``bench.run_all`` calls
+prints its figures (``--lockstep``, ``--idle`` for the others; ``--breakdown --duration
+5000``: the parts of a composed lockstep tick, :func:`tick_breakdown`); ``bench.run_all`` calls
 :func:`run`, :func:`lockstep` and :func:`idle_cpu`.
 """
 from __future__ import annotations
@@ -251,6 +252,99 @@ def _callbacks(ticks: int) -> dict:
 def callback_cost(ticks: int = 5000, domain: int = 169) -> dict:
     """:func:`_callbacks` in a fresh process of its own: {name: {p50, p99, ...}} [us]."""
     cmd = [sys.executable, '-m', 'bench.ros_loop', '--child', 'callbacks', '--duration',
+           str(ticks)]
+    done = subprocess.run(cmd, env=_ros_env(domain), capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent, timeout=300, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _breakdown(ticks: int) -> dict:
+    """In one process: the composed lockstep loop (``DirectLoop``, EventsExecutor, tick
+    tasks, as ``sim_composed``) run for ``ticks`` ticks with its parts timed by wrappers
+    (inclusive wall times, so nested entries overlap; the wrappers add ~15 %).
+    {'us_per_tick': ..., 'parts': {name: median us}}."""
+    import functools
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from fj_control.core.params import load_robot
+    from fj_control.nodes import composed
+
+    robot = load_robot()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    controller = _controller(context, robot, 20 * ticks * robot.controller.period + 60.0,
+                             'lockstep')
+    plant = _timed_plant(context, robot, 10, 'lockstep')
+    loop = composed.DirectLoop(controller, plant)
+    clock = time.perf_counter_ns
+    parts: dict[str, list] = {}
+
+    def timed(obj, attribute: str, label: str) -> None:
+        inner = getattr(obj, attribute)
+        parts[label] = []
+
+        @functools.wraps(inner)
+        def call(*a, **k):
+            t0 = clock()
+            try:
+                return inner(*a, **k)
+            finally:
+                parts[label].append(clock() - t0)
+        setattr(obj, attribute, call)
+
+    timed(controller.servo, 'on_encoder', 'Servo.on_encoder')
+    timed(controller.jtc_state, 'on_tick', '~/controller_state (fill + publish)')
+    timed(controller.follow_joint_trajectory, 'on_tick', 'FollowJointTrajectory on_tick')
+    timed(plant.plant, 'step', 'plant step')
+    if loop._time_source is not None:
+        timed(loop._time_source, 'clock_callback', 'TimeSource.clock_callback')
+    for node, attribute, label in ((controller, '_torque_pub', 'publish torque'),
+                                   (controller, '_state_pub', 'publish controller state'),
+                                   (plant, '_clock_pub', 'publish /clock'),
+                                   (plant, '_encoder_pub', 'publish encoders'),
+                                   (plant, '_link_pub', 'publish link state')):
+        timed(getattr(node, attribute), 'publish', label)
+    timed(controller, 'on_encoder_sample', 'on_encoder_sample (incl. the plant via the sink)')
+    timed(plant, '_publish_tick', 'plant _publish_tick (incl. queueing the next sample)')
+    timed(loop, 'run_pending', 'one tick: DirectLoop.run_pending')
+    executor = EventsExecutor(context=context)
+    for node in (controller, plant):
+        executor.add_node(node)
+    tasks = composed.TickTasks(loop, executor)
+    parts['executor turn: spin_once (incl. the tick task)'] = turns = []
+
+    def run(n: int) -> float:
+        first, t0 = plant.tick, time.perf_counter()
+        while plant.tick - first < n:
+            tasks.post()
+            a = clock()
+            executor.spin_once(timeout_sec=0.1)
+            turns.append(clock() - a)
+            tasks.check()
+        return time.perf_counter() - t0
+    try:
+        loop.start()
+        run(1000)                    # warm (compiled kernels, caches)
+        for values in parts.values():
+            values.clear()
+        wall = run(ticks)
+    finally:
+        tasks.close()
+        executor.shutdown()
+        controller.destroy_node()
+        plant.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return {'us_per_tick': wall / ticks * 1e6,
+            'realtime_factor': ticks * robot.controller.period / wall,
+            'parts': {name: {'us': float(np.median(v)) / 1e3, 'per_tick': len(v) / ticks}
+                      for name, v in parts.items() if v}}
+
+
+def tick_breakdown(ticks: int = 5000, domain: int = 168) -> dict:
+    """:func:`_breakdown` in a fresh process of its own."""
+    cmd = [sys.executable, '-m', 'bench.ros_loop', '--child', 'breakdown', '--duration',
            str(ticks)]
     done = subprocess.run(cmd, env=_ros_env(domain), capture_output=True, text=True,
                           cwd=Path(__file__).resolve().parent.parent, timeout=300, check=True)
@@ -526,7 +620,10 @@ def main(argv=None) -> int:
     parser.add_argument('--domain', type=int, default=171)
     parser.add_argument('--idle', action='store_true', help='idle CPU of each executor instead')
     parser.add_argument('--lockstep', action='store_true', help='lockstep speed instead')
-    parser.add_argument('--child', choices=('plant', 'controller', 'both', 'callbacks'),
+    parser.add_argument('--breakdown', action='store_true',
+                        help='the parts of a composed lockstep tick instead')
+    parser.add_argument('--child', choices=('plant', 'controller', 'both', 'callbacks',
+                                            'breakdown'),
                         help=argparse.SUPPRESS)
     parser.add_argument('--executor', default='single', help=argparse.SUPPRESS)
     parser.add_argument('--spin', default='once', help=argparse.SUPPRESS)
@@ -539,6 +636,12 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.child == 'callbacks':
         print(json.dumps(_callbacks(int(args.duration))))
+        return 0
+    if args.child == 'breakdown':
+        print(json.dumps(_breakdown(int(args.duration))))
+        return 0
+    if args.breakdown:
+        print(json.dumps(tick_breakdown(int(args.duration), args.domain), indent=2))
         return 0
     if args.child:
         if args.cpu is not None:

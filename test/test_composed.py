@@ -316,3 +316,48 @@ def test_composed_process_answers_in_the_cycle_and_stops_safely_on_sigint():
     assert 'real-time option switch_interval applied' in err
     assert 'real-time option gc_collect_period applied' in err
     assert 'real-time option cpus' in err and 'refused by the system' in err
+
+
+def test_tick_tasks_post_one_task_at_a_time_and_none_runs_after_close():
+    """TickTasks: the queued tick as one executor task; a task left in the queue after
+    close() does nothing; an exception of the tick comes out of check()."""
+    from fj_control.nodes.composed import TickTasks
+
+    class Loop:
+        pending, ran, fail = False, 0, False
+
+        def run_pending(self):
+            self.ran += 1
+            self.pending = False
+            if self.fail:
+                raise RuntimeError('tick failed')
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        loop = Loop()
+        tasks = TickTasks(loop, executor)
+        tasks.post()                           # nothing queued: nothing posted
+        executor.spin_once(timeout_sec=0.05)
+        assert loop.ran == 0
+        loop.pending = True
+        tasks.post()
+        tasks.post()                           # already posted: not twice
+        for _ in range(3):
+            executor.spin_once(timeout_sec=0.05)
+        assert loop.ran == 1
+        loop.pending, loop.fail = True, True
+        tasks.post()
+        executor.spin_once(timeout_sec=0.05)
+        with pytest.raises(RuntimeError, match='tick failed'):
+            tasks.check()
+        tasks.check()                          # raised once
+        loop.pending, loop.fail = True, False
+        tasks.post()
+        tasks.close()
+        executor.spin_once(timeout_sec=0.05)
+        assert loop.ran == 2 and loop.pending  # the stale task did nothing
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
