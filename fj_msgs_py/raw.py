@@ -32,8 +32,9 @@ from fj_msgs_py.convert import NS_PER_S, ContractError
 
 _INT32 = (-2 ** 31, 2 ** 31 - 1)
 _STAMP = struct.Struct('<iI')
-#: Encapsulation header of little-endian plain CDR (Fast DDS on every supported host).
-_CDR_LE = (b'\x00\x01', b'\x00\x07')   # CDR_LE, CDR2_LE (XCDR2: same place for primitives)
+#: Encapsulation header of little-endian plain CDR (XCDR1: what Fast DDS, Cyclone DDS and
+#: Connext write for ROS types on every supported host; the length walk assumes it).
+_CDR_LE = (b'\x00\x01',)
 
 
 def _resolve(msg, path: str):
@@ -111,7 +112,8 @@ class SerializedTemplate:
             raise ContractError(f'serialized length {length} of {len(base)} bytes: not '
                                 f'plain CDR or not a multiple of 4')
         base = base[:length]
-        probe = deserialize_message(base, self.msg_type)       # a copy to put sentinels in
+        probe = deserialize_message(base, self.msg_type)   # a copy for the sentinels (raises
+                                                           # if the length were short)
         rng = np.random.default_rng(0x5EED)
         sentinels = {}
         for path in arrays:
