@@ -420,10 +420,10 @@ def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> in
     """Bring the system up from the package config files and spin until Ctrl-C.
 
     The nodes' main idiom, with the three nodes in one executor (see
-    ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event). In
-    lockstep the plant and the controller are coupled by ``nodes.composed.DirectLoop`` on
-    an EventsExecutor (as ``sim_composed``: no DDS hop in the loop; every topic is still
-    published, so a recording is the same).
+    ``fj_control.nodes.stop_on_signals`` for why Ctrl-C is handled by an event). The loop
+    stays on DDS here, also in lockstep (unlike ``run_lockstep``): coupled directly
+    (``nodes.composed.DirectLoop``) it could outrun a recorder in the same executor, whose
+    messages (the encoders' queue keeps one) would then be overwritten or lost at Ctrl-C.
     """
     if record:
         from fj_control.recording import check_target
@@ -442,12 +442,7 @@ def run(sim_mode: str, mode: str | None = None, record: str | None = None) -> in
                 Parameter('use_sim_time', value=sim_mode == 'lockstep')]))
         nodes[1].get_logger().info(f'fj-sim up: {sim_mode}, mode '
                                    f'{nodes[1].servo.settings.mode}; Ctrl-C to stop')
-        if sim_mode == 'lockstep':
-            from fj_control.nodes.composed import DirectLoop, spin_composed
-            spin_composed(stop, DirectLoop(nodes[1], nodes[2]), nodes,
-                          EventsExecutor(context=nodes[0].context))
-        else:
-            spin_until_stopped(stop, *nodes)
+        spin_until_stopped(stop, *nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
