@@ -4,7 +4,7 @@ A 6-joint plant node in real-time mode (timer at the period, zero-order hold) an
 controller node (mode ``robust``, following a slow dense quintic trajectory) run in
 subprocesses, or both in one process (``combined``), each with its own ROS domain on
 loopback, or in one process coupled by ``nodes.composed.DirectLoop`` (``composed_direct``,
-as ``sim_composed`` and fj-sim's lockstep: the torque is a direct call, the topics are
+as ``sim_composed`` and fj-sim's sec. 4.1/4.2 runs: the torque is a direct call, the topics are
 still published). The plant is instrumented, not changed: the encoder publisher is wrapped
 to note the time just before each ``publish`` and the torque callback (``composed_direct``:
 ``apply_torque``) notes the time it runs; the pair with the same stamp gives the
