@@ -3,9 +3,12 @@
 A 6-joint plant node in real-time mode (timer at the period, zero-order hold) and the
 controller node (mode ``robust``, following a slow dense quintic trajectory) run in
 subprocesses, or both in one process (``combined``), each with its own ROS domain on
-loopback. The plant is instrumented, not changed: the encoder publisher is wrapped to
-note the time just before each ``publish`` and the torque callback notes the time it
-runs; the pair with the same stamp gives the encoder-to-torque latency *at the plant*.
+loopback, or in one process coupled by ``nodes.composed.DirectLoop`` (``composed_direct``,
+as ``sim_composed`` and fj-sim's sec. 4.1/4.2 runs: the torque is a direct call, the topics are
+still published). The plant is instrumented, not changed: the encoder publisher is wrapped
+to note the time just before each ``publish`` and the torque callback (``composed_direct``:
+``apply_torque``) notes the time it runs; the pair with the same stamp gives the
+encoder-to-torque latency *at the plant*.
 A period is late when its torque had not arrived when the next tick's timer callback
 started (then the plant steps with the previous torque; the node's own
 ``late_torques`` counter must agree). CPU of each process over the measured window
@@ -16,7 +19,8 @@ Also here: :func:`lockstep` (the plant in lockstep mode: simulated seconds per w
 second) and :func:`idle_cpu` (a controller process spinning with no traffic).
 
 ``python -m bench.ros_loop --config events --duration 10`` runs one configuration and
-prints its figures (``--lockstep``, ``--idle`` for the others); ``bench.run_all`` calls
+prints its figures (``--lockstep``, ``--idle`` for the others; ``--breakdown --duration
+5000``: the parts of a composed lockstep tick, :func:`tick_breakdown`); ``bench.run_all`` calls
 :func:`run`, :func:`lockstep` and :func:`idle_cpu`.
 """
 from __future__ import annotations
@@ -49,6 +53,7 @@ class Config:
     pin: bool = False        # plant on CPU 0, controller on CPU 1 (sched_setaffinity)
     description: str = ''
     realtime: int = 0        # SCHED_FIFO priority + gc.freeze() in every process (0: off)
+    direct: bool = False     # combined, coupled by nodes.composed.DirectLoop (no DDS hop)
 
 
 #: CPU of each process when a configuration pins them.
@@ -65,11 +70,15 @@ CONFIGS = {c.name: c for c in (
            'EventsExecutor'),
     Config('events_fifo', 'events', realtime=50, description='as events, every process at '
            'SCHED_FIFO 50 with gc.freeze() after start-up (fj_control.nodes.realtime)'),
+    Config('composed_direct', 'events', True, direct=True, description='one process, '
+           'EventsExecutor, plant and controller coupled by nodes.composed.DirectLoop '
+           '(sim_composed: no DDS hop in the loop; the topics are still published)'),
     Config('events_pinned', 'events', pin=True, description='as events, plant pinned to CPU 0 '
            'and the controller to CPU 1 (not run by make bench: no gain seen here)'),
 )}
 #: The configurations ``make bench`` runs, and the one its headline figures come from.
-BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events', 'events_fifo')
+BENCH_CONFIGS = ('single', 'events', 'combined_single', 'combined_events', 'events_fifo',
+                 'composed_direct')
 HEADLINE = 'events'
 
 
@@ -133,6 +142,7 @@ def _timed_plant(context, robot, capacity: int, sim_mode: str = 'realtime'):
             self.count = 0
             self.index: dict[int, int] = {}
             self.first_torque = False
+            self.direct = False     # set when a DirectLoop hands torques to apply_torque
             self._encoder_pub = _TimedPublisher(self._encoder_pub, self._noted_publish)
 
         def _realtime_tick(self) -> None:
@@ -142,17 +152,24 @@ def _timed_plant(context, robot, capacity: int, sim_mode: str = 'realtime'):
 
         def _noted_publish(self, msg) -> None:
             if self.count < capacity:
-                self.index[stamp_to_ns(msg.header.stamp)] = self.count
+                self.index[self.tick_ns] = self.count      # the stamp being published
                 self.t_pub[self.count] = time.perf_counter_ns()
                 self.count += 1
 
-        def _on_torque(self, msg) -> None:
-            now = time.perf_counter_ns()
-            k = self.index.pop(stamp_to_ns(msg.header.stamp), None)
+        def _note_torque(self, stamp_ns: int, now: int) -> None:
+            k = self.index.pop(stamp_ns, None)
             if k is not None:
                 self.t_recv[k] = now
                 self.first_torque = True
+
+        def _on_torque(self, msg) -> None:
+            self._note_torque(stamp_to_ns(msg.header.stamp), time.perf_counter_ns())
             super()._on_torque(msg)
+
+        def apply_torque(self, stamp, effort) -> None:
+            if self.direct:          # no torque message: the controller calls this directly
+                self._note_torque(int(stamp), time.perf_counter_ns())
+            super().apply_torque(stamp, effort)
 
     overrides = robot_overrides(robot) + [Parameter('sim_mode', value=sim_mode)]
     return TimedPlant(context=context, parameter_overrides=overrides)
@@ -241,6 +258,99 @@ def callback_cost(ticks: int = 5000, domain: int = 169) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _breakdown(ticks: int) -> dict:
+    """In one process: the composed lockstep loop (``DirectLoop``, EventsExecutor, tick
+    tasks, as ``sim_composed``) run for ``ticks`` ticks with its parts timed by wrappers
+    (inclusive wall times, so nested entries overlap; the wrappers add ~15 %).
+    {'us_per_tick': ..., 'parts': {name: median us}}."""
+    import functools
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from fj_control.core.params import load_robot
+    from fj_control.nodes import composed
+
+    robot = load_robot()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    controller = _controller(context, robot, 20 * ticks * robot.controller.period + 60.0,
+                             'lockstep')
+    plant = _timed_plant(context, robot, 10, 'lockstep')
+    loop = composed.DirectLoop(controller, plant)
+    clock = time.perf_counter_ns
+    parts: dict[str, list] = {}
+
+    def timed(obj, attribute: str, label: str) -> None:
+        inner = getattr(obj, attribute)
+        parts[label] = []
+
+        @functools.wraps(inner)
+        def call(*a, **k):
+            t0 = clock()
+            try:
+                return inner(*a, **k)
+            finally:
+                parts[label].append(clock() - t0)
+        setattr(obj, attribute, call)
+
+    timed(controller.servo, 'on_encoder', 'Servo.on_encoder')
+    timed(controller.jtc_state, 'on_tick', '~/controller_state (fill + publish)')
+    timed(controller.follow_joint_trajectory, 'on_tick', 'FollowJointTrajectory on_tick')
+    timed(plant.plant, 'step', 'plant step')
+    if loop._time_source is not None:
+        timed(loop._time_source, 'clock_callback', 'TimeSource.clock_callback')
+    for node, attribute, label in ((controller, '_torque_pub', 'publish torque'),
+                                   (controller, '_state_pub', 'publish controller state'),
+                                   (plant, '_clock_pub', 'publish /clock'),
+                                   (plant, '_encoder_pub', 'publish encoders'),
+                                   (plant, '_link_pub', 'publish link state')):
+        timed(getattr(node, attribute), 'publish', label)
+    timed(controller, 'on_encoder_sample', 'on_encoder_sample (incl. the plant via the sink)')
+    timed(plant, '_publish_tick', 'plant _publish_tick (incl. queueing the next sample)')
+    timed(loop, 'run_pending', 'one tick: DirectLoop.run_pending')
+    executor = EventsExecutor(context=context)
+    for node in (controller, plant):
+        executor.add_node(node)
+    tasks = composed.TickTasks(loop, executor)
+    parts['executor turn: spin_once (incl. the tick task)'] = turns = []
+
+    def run(n: int) -> float:
+        first, t0 = plant.tick, time.perf_counter()
+        while plant.tick - first < n:
+            tasks.post()
+            a = clock()
+            executor.spin_once(timeout_sec=0.1)
+            turns.append(clock() - a)
+            tasks.check()
+        return time.perf_counter() - t0
+    try:
+        loop.start()
+        run(1000)                    # warm (compiled kernels, caches)
+        for values in parts.values():
+            values.clear()
+        wall = run(ticks)
+    finally:
+        tasks.close()
+        executor.shutdown()
+        controller.destroy_node()
+        plant.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return {'us_per_tick': wall / ticks * 1e6,
+            'realtime_factor': ticks * robot.controller.period / wall,
+            'parts': {name: {'us': float(np.median(v)) / 1e3, 'per_tick': len(v) / ticks}
+                      for name, v in parts.items() if v}}
+
+
+def tick_breakdown(ticks: int = 5000, domain: int = 168) -> dict:
+    """:func:`_breakdown` in a fresh process of its own."""
+    cmd = [sys.executable, '-m', 'bench.ros_loop', '--child', 'breakdown', '--duration',
+           str(ticks)]
+    done = subprocess.run(cmd, env=_ros_env(domain), capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parent.parent, timeout=300, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def _child(args) -> int:
     """One benchmark process: ``plant``, ``controller`` or ``both`` (combined).
 
@@ -272,7 +382,13 @@ def _child(args) -> int:
     if args.child in ('plant', 'both'):
         plant = _timed_plant(context, robot, capacity, args.sim)
         nodes.append(plant)
+    loop = tasks = None
     executor = _make_executor(args.executor, context)
+    if args.direct:   # sim_composed's coupling (nodes/composed.py)
+        from fj_control.nodes import composed
+        loop = composed.DirectLoop(nodes[0], plant)
+        plant.direct = True
+        tasks = composed.TickTasks(loop, executor) if hasattr(composed, 'TickTasks') else None
     for node in nodes:
         executor.add_node(node)
     if args.realtime:
@@ -285,9 +401,19 @@ def _child(args) -> int:
         executor.spin()
     deadline = time.monotonic() + args.startup_timeout + total
     phase, start, counters0, t_start = 'waiting', 0, {}, 0.0
+    if loop is not None:
+        loop.start()
     try:
         while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            if tasks is not None:     # as nodes.composed.spin_composed
+                tasks.post()
+                executor.spin_once(timeout_sec=0.1)
+                tasks.check()
+            elif loop is not None:     # spin_composed before TickTasks (for comparisons)
+                executor.spin_once(timeout_sec=0.0 if loop.pending else 0.1)
+                loop.run_pending()
+            else:
+                executor.spin_once(timeout_sec=0.1)
             if plant is None or phase == 'done':
                 continue
             now = time.monotonic()
@@ -364,6 +490,8 @@ def _spawn(role: str, config: Config, domain: int, duration: float, warmup: floa
         cmd += ['--cpu', str(PIN[role])]
     if config.realtime:
         cmd += ['--realtime', str(config.realtime)]
+    if config.direct:
+        cmd += ['--direct']
     return subprocess.Popen(cmd, env=_ros_env(domain), stdout=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parent.parent)
 
@@ -492,18 +620,28 @@ def main(argv=None) -> int:
     parser.add_argument('--domain', type=int, default=171)
     parser.add_argument('--idle', action='store_true', help='idle CPU of each executor instead')
     parser.add_argument('--lockstep', action='store_true', help='lockstep speed instead')
-    parser.add_argument('--child', choices=('plant', 'controller', 'both', 'callbacks'),
+    parser.add_argument('--breakdown', action='store_true',
+                        help='the parts of a composed lockstep tick instead')
+    parser.add_argument('--child', choices=('plant', 'controller', 'both', 'callbacks',
+                                            'breakdown'),
                         help=argparse.SUPPRESS)
     parser.add_argument('--executor', default='single', help=argparse.SUPPRESS)
     parser.add_argument('--spin', default='once', help=argparse.SUPPRESS)
     parser.add_argument('--sim', default='realtime', help=argparse.SUPPRESS)
     parser.add_argument('--cpu', type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument('--realtime', type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument('--direct', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--result', help=argparse.SUPPRESS)
     parser.add_argument('--startup-timeout', type=float, default=60.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child == 'callbacks':
         print(json.dumps(_callbacks(int(args.duration))))
+        return 0
+    if args.child == 'breakdown':
+        print(json.dumps(_breakdown(int(args.duration))))
+        return 0
+    if args.breakdown:
+        print(json.dumps(tick_breakdown(int(args.duration), args.domain), indent=2))
         return 0
     if args.child:
         if args.cpu is not None:
