@@ -10,8 +10,9 @@
   beside the previous path tick by tick (pinocchio ``aba``, the plant's arithmetic compiled
   by ``coupled_kernels``, and its numpy step). Target 20x.
 * **lockstep over ROS**: plant and controller nodes stepping on the plant's clock
-  (``bench.ros_loop.lockstep``, the ``combined_events`` layout ``fj-sim`` uses, and the two
-  processes of ``events``). Target 5x.
+  (``bench.ros_loop.lockstep``: ``composed_direct``, the one process with the direct
+  coupling that ``fj-sim``'s lockstep runs use, ``combined_events``, one process over DDS,
+  and the two processes of ``events``). Target 5x.
 
 ``python -m bench.sim_rtf`` prints the table; ``--json`` the numbers as well.
 """
@@ -55,7 +56,8 @@ def measure(repeats: int = 3, domain: int = 185, lockstep_seconds: float = 3.0,
         coupled['gravity_us'].append(_med(fast['gravity']))
         coupled['controller_us'].append(_med(fast['controller']))
     lockstep_runs = {}
-    for i, name in enumerate(('combined_events', 'events') if lockstep else ()):
+    for i, name in enumerate(('composed_direct', 'combined_events', 'events')
+                              if lockstep else ()):
         lockstep_runs[name] = [ros_loop.lockstep(name, lockstep_seconds, 1.0,
                                                  domain=domain + i)['realtime_factor']
                                for _ in range(repeats)]
