@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from . import can_loop, floor
+from ._table import markdown
 
 HERE = Path(__file__).resolve().parent
 DOCS = HERE.parent / 'docs' / 'performance.md'
@@ -185,9 +186,7 @@ def table(m: dict) -> str:
                      f'{"met" if late_ok else "missed"}; p99 '
                      f'{lat["p99"] - fl["p99_ms"]:+.3f} ms {"met" if p99_ok else "missed"}',
                      f'{cpu}; {_gc(r)}'))
-    lines = ['| ' + ' | '.join(r) + ' |' for r in rows]
-    lines.insert(1, '|' + '---|' * len(rows[0]))
-    return '\n'.join(lines)
+    return markdown(rows)
 
 
 def main(argv=None) -> int:

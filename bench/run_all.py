@@ -33,6 +33,7 @@ from fj_control.progress import progress
 
 from . import (can_loop, core_step, floor, loops, machine, ros_loop, safety_gap, sim_speed,
                startup, synthesis)
+from ._table import markdown
 
 # DDS stays on this machine (each ROS child process also gets its own ROS_DOMAIN_ID)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -249,9 +250,7 @@ def table(m: dict) -> str:
     rows.append(('machine floor: 1 ms sleep, wake-up lateness [ms]', f'p50 {sl["p50_ms"]:.3f}',
                  f'p99 {sl["p99_ms"]:.3f}, max {sl["max_ms"]:.1f}', '-',
                  f'{sl["over_0.5ms"]} of {sl["periods"]} wake-ups > 0.5 ms late'))
-    lines = ['| ' + ' | '.join(r) + ' |' for r in rows]
-    lines.insert(1, '|' + '---|' * len(rows[0]))
-    return '\n'.join(lines)
+    return markdown(rows)
 
 
 # ----------------------------------------------------------------- headline ---

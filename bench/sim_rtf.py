@@ -25,6 +25,7 @@ import os
 import numpy as np
 
 from . import ros_loop, sim_speed
+from ._table import markdown
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
@@ -90,9 +91,7 @@ def table(m: dict) -> str:
         rows.append(('lockstep over ROS, 6 joints', f'{best_lock:.2f}',
                      ', '.join(f'{k} {_med(v):.2f}' for k, v in s.items()),
                      verdict(best_lock, 'lockstep')))
-    lines = ['| ' + ' | '.join(r) + ' |' for r in rows]
-    lines.insert(1, '|' + '---|' * len(rows[0]))
-    return '\n'.join(lines)
+    return markdown(rows)
 
 
 def main(argv=None) -> int:

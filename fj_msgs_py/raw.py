@@ -26,7 +26,6 @@ from typing import Sequence
 
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
-from rosidl_parser import definition
 
 from fj_msgs_py.convert import NS_PER_S, ContractError
 
@@ -61,19 +60,27 @@ def _cdr_end(msg, pos: int) -> int:
     return pos
 
 
+def _kinds(kind) -> set[str]:
+    """The class names of a ``SLOT_TYPES`` entry and its bases (rosidl_parser.definition
+    types, told apart by name: the generated message classes carry them, and naming them
+    needs no import of rosidl_parser here)."""
+    return {cls.__name__ for cls in type(kind).__mro__}
+
+
 def _field_end(value, kind, pos: int) -> int:
-    if isinstance(kind, definition.BasicType):
+    kinds = _kinds(kind)
+    if 'BasicType' in kinds:
         size = _PRIMITIVE.get(kind.typename)
         if size is None:
             raise ContractError(f'type {kind.typename} not supported')
         return -(-pos // size) * size + size
-    if isinstance(kind, (definition.UnboundedString, definition.BoundedString)):
+    if kinds & {'UnboundedString', 'BoundedString'}:
         return -(-pos // 4) * 4 + 4 + len(value.encode()) + 1
-    if isinstance(kind, definition.NamespacedType):
+    if 'NamespacedType' in kinds:
         return _cdr_end(value, pos)
-    if isinstance(kind, definition.AbstractSequence):
+    if 'AbstractSequence' in kinds:
         pos = -(-pos // 4) * 4 + 4
-    elif not isinstance(kind, definition.Array):
+    elif 'Array' not in kinds:
         raise ContractError(f'field type {type(kind).__name__} not supported')
     for item in value:
         pos = _field_end(item, kind.value_type, pos)

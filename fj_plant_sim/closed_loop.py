@@ -29,6 +29,18 @@ def _rows(value, steps: int, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(out, (steps, n)))
 
 
+def references(ctrl, plant, position, *others) -> list[np.ndarray]:
+    """``position`` (steps, N) and ``others`` broadcast to (steps, N) C-ordered float64,
+    after checking that controller and plant have the same N joints as ``position``."""
+    if ctrl.n != plant.n:
+        raise ValueError(f'controller has {ctrl.n} joints, plant {plant.n}')
+    position = np.asarray(position, dtype=float)
+    if position.ndim != 2 or position.shape[1] != ctrl.n:
+        raise ValueError(f'position must be (steps, {ctrl.n}), got shape {position.shape}')
+    steps, n = position.shape
+    return [_rows(v, steps, n) for v in (position, *others)]
+
+
 def run_closed_loop(ctrl: JointController, plant: JointPlant, position, velocity, acceleration,
                     jerk=0.0, torque_offset=0.0, kernel: str | None = None
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -38,13 +50,8 @@ def run_closed_loop(ctrl: JointController, plant: JointPlant, position, velocity
     ``torque_offset`` (steps, N), (N,) or scalars. Controller and plant end in the state
     the loop leaves them in (plant time advanced by ``steps`` periods).
     """
-    if ctrl.n != plant.n:
-        raise ValueError(f'controller has {ctrl.n} joints, plant {plant.n}')
-    position = np.asarray(position, dtype=float)
-    if position.ndim != 2 or position.shape[1] != ctrl.n:
-        raise ValueError(f'position must be (steps, {ctrl.n}), got shape {position.shape}')
-    steps, n = position.shape
-    refs = [_rows(v, steps, n) for v in (position, velocity, acceleration, jerk, torque_offset)]
+    refs = references(ctrl, plant, position, velocity, acceleration, jerk, torque_offset)
+    steps, n = refs[0].shape
     link, applied = np.empty((steps, n)), np.empty((steps, n))
     if choose_kernel(kernel) == 'numpy' or not _compiled(ctrl, plant, refs, link, applied):
         for t in range(steps):

@@ -25,7 +25,7 @@ import numpy as np
 
 from fj_control.core.gravity import GravityFeedforward
 from fj_control.core.joint_controller import JointController, _Derived
-from fj_plant_sim.closed_loop import _rows
+from fj_plant_sim.closed_loop import references
 from fj_plant_sim.coupled_plant import RIGID_BODY_KERNELS, CoupledRobotPlant
 
 
@@ -37,13 +37,8 @@ def run_robot_loop(ctrl: JointController, plant: CoupledRobotPlant,
     after each tick, (steps, N) each. ``position``, ``velocity``, ``acceleration`` are the
     link references (steps, N) before the feedforward's shift; ``jerk`` (steps, N), (N,)
     or a scalar. Controller and plant end in the state the loop leaves them in."""
-    if ctrl.n != plant.n:
-        raise ValueError(f'controller has {ctrl.n} joints, plant {plant.n}')
-    position = np.asarray(position, dtype=float)
-    if position.ndim != 2 or position.shape[1] != ctrl.n:
-        raise ValueError(f'position must be (steps, {ctrl.n}), got shape {position.shape}')
-    steps, n = position.shape
-    refs = [_rows(v, steps, n) for v in (position, velocity, acceleration, jerk)]
+    refs = references(ctrl, plant, position, velocity, acceleration, jerk)
+    steps, n = refs[0].shape
     link, motor, applied = (np.empty((steps, n)) for _ in range(3))
     if not (compiled and _compiled(ctrl, plant, feedforward, refs, link, motor, applied)):
         for t in range(steps):

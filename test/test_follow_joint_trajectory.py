@@ -281,6 +281,12 @@ def test_cancel_stops_jerk_limited_holds_and_ends_canceled(ros):
     future = rig.handle.cancel_goal_async()
     ros.spin_until(future.done, 'the cancel response')
     assert len(future.result().goals_canceling) == 1
+    # the stop is planned by the preparation worker: let it be in place before ticking on
+    # (with the server in the child, the cancel reaches the controller after the response)
+    server = rig.ctrl.follow_joint_trajectory
+    ros.spin_until(lambda: server._goal is not None and server._goal.canceling,
+                   'the cancel in the controller')
+    rig.settle()
     response, ticks = rig.run(result)
     assert response.status == CANCELED
     reference = rig.reference()

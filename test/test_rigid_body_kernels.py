@@ -17,6 +17,7 @@ from fj_plant_sim import rigid_body_kernels as rb  # noqa: E402
 from fj_plant_sim.coupled_plant import (COUPLED_KERNELS, RIGID_BODY_KERNELS,  # noqa: E402
                                         CoupledRobotPlant)
 from fj_plant_sim.robot_loop import run_robot_loop  # noqa: E402
+from test_coupled_kernels import _torques  # noqa: E402  (the same torque sequence)
 
 
 def _rotated(model: pinocchio.Model, seed: int = 5) -> pinocchio.Model:
@@ -75,14 +76,6 @@ def test_a_joint_that_is_not_revolute_is_refused():
         rb.chain_arrays(model)
 
 
-def _torques(plant, ticks: int, seed: int = 3) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    hold = plant.gravity_compensation(POSES['iii'])
-    out = [hold + rng.normal(0.0, 15.0, plant.n) for _ in range(ticks)]
-    out += [hold.copy() for _ in range(ticks // 2)]
-    out += [np.array([np.nan, np.inf, -np.inf, 0.0, 1e9, -1e9]), -plant.limit * 3]
-    out += [hold + rng.normal(0.0, 5.0, plant.n) for _ in range(ticks // 4)]
-    return out
 
 
 @pytest.mark.parametrize('coupling', [True, False])
