@@ -235,6 +235,7 @@ def test_a_path_tolerance_violation_aborts_and_the_reference_stops_jerk_limited(
     rig = Rig(ros, stuck=True)             # the encoder never moves: error = reference
     result = rig.send(goal(move(goal=(0.1, -0.1), duration=0.5),
                            path=[('axis1', 0.005, 0.0)]))
+    rig.settle()                           # the goal in force before the ticks are counted
     response, ticks = rig.run(result)
     assert response.status == ABORTED
     assert response.result.error_code == FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED

@@ -160,8 +160,11 @@ def test_controller_with_a_process_intake_accepts_and_rejects_as_in_process(ros)
     home = points_to_trajectory_msg(list(NAMES), [0.5], [[0.0, 0.0]])
     while ctrl.trajectory_intake.counters['intake_forwarded'] == 1:   # see the test above
         probe.trajectory.publish(home)
-        drive.tick(k * MS)
-        k += 1
+        for _ in range(10):
+            drive.tick(k * MS)
+            k += 1
+        time.sleep(0.01)     # paced: a publish on every tick raised RCLError "cannot
+                             # publish data" once, in a loaded full run
     for k in range(k, k + 200):           # copies still in flight arrive and are applied
         drive.tick(k * MS)
     k += 1
