@@ -60,15 +60,22 @@ def run_closed_loop(ctrl: JointController, plant: JointPlant, position, velocity
     return link, applied
 
 
-def _compiled(ctrl, plant, refs, link, applied) -> bool:
-    from fj_plant_sim.plant_kernels import closed_loop
-    steps = link.shape[0]
+def compiled_ready(ctrl: JointController, plant) -> bool:
+    """Can a compiled loop run ``ctrl`` on ``plant``: the controller's derived numbers
+    rebuilt if stale, its state in arrays of its own, the plant state (N, 4) float64."""
     if not ctrl._derived.current(ctrl):
         ctrl._derived = _Derived(ctrl)
     x = plant.x
-    if (type(x) is not np.ndarray or x.shape != (plant.n, 4) or x.dtype != np.float64
-            or np.shape(ctrl.theta_m0) != (ctrl.n,) or not ctrl._own_state()):
+    return (type(x) is np.ndarray and x.shape == (plant.n, 4) and x.dtype == np.float64
+            and np.shape(ctrl.theta_m0) == (ctrl.n,) and ctrl._own_state())
+
+
+def _compiled(ctrl, plant, refs, link, applied) -> bool:
+    from fj_plant_sim.plant_kernels import closed_loop
+    steps = link.shape[0]
+    if not compiled_ready(ctrl, plant):
         return False
+    x = plant.x
     x = x.copy()
     theta_m0 = np.ascontiguousarray(ctrl.theta_m0, dtype=float)
     if steps:

@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from fj_control.core.gravity import GravityFeedforward
-from fj_control.core.joint_controller import JointController, _Derived
-from fj_plant_sim.closed_loop import references
+from fj_control.core.joint_controller import JointController
+from fj_plant_sim.closed_loop import compiled_ready, references
 from fj_plant_sim.coupled_plant import RIGID_BODY_KERNELS, CoupledRobotPlant
 
 
@@ -66,12 +66,9 @@ def _compiled(ctrl, plant, feedforward, refs, link, motor, applied) -> bool:
     rb = RIGID_BODY_KERNELS.get(wait=True)
     if rb is None:
         return False
-    if not ctrl._derived.current(ctrl):
-        ctrl._derived = _Derived(ctrl)
-    x = plant.x
-    if (type(x) is not np.ndarray or x.shape != (plant.n, 4) or x.dtype != np.float64
-            or np.shape(ctrl.theta_m0) != (ctrl.n,) or not ctrl._own_state()):
+    if not compiled_ready(ctrl, plant):
         return False
+    x = plant.x
     steps = link.shape[0]
     state = np.ascontiguousarray(x.T)
     theta_m0 = np.ascontiguousarray(ctrl.theta_m0, dtype=float)
